@@ -1,0 +1,154 @@
+"""The recorded-session format: names, records and the checks both the writer and reader apply.
+
+A session is a folder (see docs/session-format.md). This module holds what the writer and the
+reader must agree on: file names, the frames.csv columns, the two record types and the value
+checks, so that anything the writer accepts the reader accepts too.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+FORMAT_VERSION = 1
+
+SESSION_YAML = "session.yaml"
+FRAMES_CSV = "frames.csv"
+CALIBRATION_DIR = "calibration"
+TRUTH_DIR = "truth"
+TMP_SUFFIX = ".tmp"
+
+FRAMES_COLUMNS = tuple("seq sweep t_ns camera laser exposure_us x y z qx qy qz qw file".split())
+POSE_COLUMNS = FRAMES_COLUMNS[6:13]  # x y z (mm) qx qy qz qw: T_world_flange
+FRAMES_HEADER = ",".join(FRAMES_COLUMNS)
+
+STATUSES = ("recording", "complete", "aborted")
+AMBIENT_LASER = -1  # the laser index of a frame taken with every laser off
+
+# Only lossless wire formats: a stripe's sub-pixel centre is computed from grey levels that
+# MJPG's block compression would smear.
+PIXEL_FORMATS = ("GREY", "YUYV")
+
+# A camera id names a folder and a frames.csv field, so it must be a safe file name without
+# commas, and it must not shadow the session's own folders.
+_CAMERA_ID = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]*")
+_RESERVED_IDS = (CALIBRATION_DIR, TRUTH_DIR)
+
+# Robot controllers report quaternions rounded to a few decimals; 1e-4 accepts those and still
+# catches a pose with a missing or swapped component.
+QUATERNION_NORM_TOLERANCE = 1e-4
+
+
+class SessionFormatError(ValueError):
+    """A session (or a frame about to be written into one) breaks the format.
+
+    The message names the file, the field or line, what was expected and what was found.
+    """
+
+
+def format_error(where: object, field: str, expected: str, found: str) -> SessionFormatError:
+    """Build the one message shape every format error uses: ``where: field: expected …, found …``.
+
+    ``found`` is text: pass ``repr(value)`` for a raw value, a description otherwise.
+    """
+    return SessionFormatError(f"{where}: {field}: expected {expected}, found {found}")
+
+
+@dataclass(frozen=True)
+class CameraSpec:
+    """One camera of the rig as recorded.
+
+    ``pixel_format`` is the camera's wire format; images on disk are always 8-bit single
+    channel (the luma plane for YUYV). ``exposure_us`` is the nominal exposure in µs.
+    """
+
+    id: str
+    width: int
+    height: int
+    pixel_format: str = "GREY"
+    exposure_us: float = 10000.0
+
+    def __post_init__(self) -> None:
+        where = f"camera {self.id!r}"
+        if not isinstance(self.id, str) or not _CAMERA_ID.fullmatch(self.id):
+            raise format_error(
+                where, "id", "letters, digits, '_' or '-' (e.g. 'cam0')", repr(self.id)
+            )
+        if self.id in _RESERVED_IDS:
+            raise format_error(where, "id", f"a name other than {_RESERVED_IDS}", repr(self.id))
+        for name in ("width", "height"):
+            value = getattr(self, name)
+            if not is_int(value) or value <= 0:
+                raise format_error(where, name, "a positive integer (pixels)", repr(value))
+        if self.pixel_format not in PIXEL_FORMATS:
+            expected = f"a lossless format, one of {PIXEL_FORMATS}"
+            raise format_error(where, "pixel_format", expected, repr(self.pixel_format))
+        if not is_positive_finite(self.exposure_us):
+            raise format_error(
+                where, "exposure_us", "a positive finite number (µs)", repr(self.exposure_us)
+            )
+
+
+@dataclass(frozen=True)
+class FrameRecord:
+    """One image of a session, as one frames.csv row.
+
+    ``t_ns`` is the capture time in ns; ``laser`` is -1 for the ambient frame; ``pose`` is
+    T_world_flange at capture as x, y, z (mm) and the quaternion qx, qy, qz, qw; ``file`` is a
+    posix path relative to the session folder.
+    """
+
+    seq: int
+    sweep: int
+    t_ns: int
+    camera: str
+    laser: int
+    exposure_us: float
+    pose: tuple[float, ...]
+    file: str
+
+    @property
+    def T_world_flange(self) -> np.ndarray:
+        """The flange pose in the world frame as a 4x4 homogeneous matrix (mm)."""
+        transform = np.eye(4)
+        transform[:3, :3] = Rotation.from_quat(self.pose[3:]).as_matrix()
+        transform[:3, 3] = self.pose[:3]
+        return transform
+
+
+def is_int(value: object) -> bool:
+    """True for an integer that is not a bool (numpy integers included)."""
+    return isinstance(value, int | np.integer) and not isinstance(value, bool | np.bool_)
+
+
+def is_positive_finite(value: object) -> bool:
+    """True for a real number that is finite and > 0."""
+    return is_real(value) and math.isfinite(value) and value > 0
+
+
+def is_real(value: object) -> bool:
+    """True for an int or float (numpy scalars included) that is not a bool."""
+    return is_int(value) or isinstance(value, float | np.floating)
+
+
+def pose_problem(pose: Sequence[float]) -> tuple[str, object] | None:
+    """Check a pose (x y z mm, qx qy qz qw); return (expected, found) when it is bad, else None."""
+    values = tuple(pose)
+    if len(values) != 7:
+        return "7 values (x y z qx qy qz qw)", f"{len(values)} values"
+    if not all(is_real(v) and math.isfinite(v) for v in values):
+        return "7 finite numbers", repr(values)
+    norm = math.sqrt(sum(float(q) ** 2 for q in values[3:]))
+    if abs(norm - 1.0) > QUATERNION_NORM_TOLERANCE:
+        return f"a unit quaternion (norm within {QUATERNION_NORM_TOLERANCE} of 1)", f"norm {norm!r}"
+    return None
+
+
+def encode_float(value: float) -> str:
+    """Text for a float that parses back to the identical value (Python's shortest repr)."""
+    return repr(float(value))

@@ -1,0 +1,332 @@
+"""Read a recorded session, including one cut off by a crash, and say what was wrong with it.
+
+What a crash of our writer can leave — a torn last frames.csv row, a hidden temporary image, a
+session.yaml still saying "recording" — is accepted with a warning. Anything a crash cannot
+explain (a bad row in the middle, a path leaving the session) is a SessionFormatError.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+from collections.abc import Iterator
+from pathlib import Path, PurePosixPath
+
+import cv2
+import numpy as np
+import yaml
+
+from drivers.session_format import (
+    AMBIENT_LASER,
+    CALIBRATION_DIR,
+    FORMAT_VERSION,
+    FRAMES_COLUMNS,
+    FRAMES_CSV,
+    FRAMES_HEADER,
+    POSE_COLUMNS,
+    SESSION_YAML,
+    STATUSES,
+    TMP_SUFFIX,
+    TRUTH_DIR,
+    CameraSpec,
+    FrameRecord,
+    SessionFormatError,
+    format_error,
+    is_int,
+    pose_problem,
+)
+
+_INT_TEXT = re.compile(r"-?[0-9]+")
+_INT_COLUMNS = ("seq", "sweep", "t_ns", "laser")
+_CAMERA_KEYS = ("id", "width", "height", "pixel_format", "exposure_us")
+
+
+class _Unparsable(Exception):
+    """A frames.csv line that is not a row at all: what a write cut short would leave."""
+
+    def __init__(self, field: str, expected: str, found: str) -> None:
+        super().__init__(field, expected, found)
+        self.field, self.expected, self.found = field, expected, found
+
+
+class SessionReader:
+    """A recorded session opened for reading (mm, s; timestamps in ns).
+
+    ``complete`` is True only when session.yaml says "complete" and frames.csv holds exactly the
+    frames it counts. ``warnings`` lists what was tolerated (torn last row, stale temporary
+    files, a missing final status).
+    """
+
+    def __init__(self, path: str | os.PathLike[str]) -> None:
+        self.path = Path(path)
+        self._root = self.path.resolve()
+        self.calibration_dir = self.path / CALIBRATION_DIR
+        self.truth_dir = self.path / TRUTH_DIR
+        warnings: list[str] = []
+
+        self.info = _load_info(self.path / SESSION_YAML)
+        self.status: str = self.info["status"]
+        self.rig_name: str = self.info["rig"]["name"]
+        self.cameras = _cameras(self.info, self.path / SESSION_YAML)
+        self.lasers: tuple[int, ...] = tuple(self.info["lasers"])
+        self._camera = {camera.id: camera for camera in self.cameras}
+
+        self.frames = self._load_frames(warnings)
+        warnings += self._stale_temporaries()
+        if self.status == "recording":
+            warnings.append(f"{SESSION_YAML} status is 'recording': the session was cut off")
+        elif self.status == "aborted":
+            warnings.append(f"{SESSION_YAML} status is 'aborted': the recording was stopped early")
+        counted = self.info["counts"]["frames"]
+        # While recording the counts are those of the opening (zero); only a closed session's
+        # counts can be compared with the rows.
+        counts_agree = self.status == "recording" or counted == len(self.frames)
+        if not counts_agree:
+            warnings.append(
+                f"{SESSION_YAML} counts {counted} frames but {FRAMES_CSV} serves {len(self.frames)}"
+            )
+        self.complete = self.status == "complete" and counts_agree
+        self.warnings = tuple(warnings)
+
+    def read_image(self, frame: FrameRecord) -> np.ndarray:
+        """The frame's image as uint8 HxW, checked against its camera's size."""
+        path = self.path / frame.file
+        spec = self._camera.get(frame.camera)
+        if spec is None:
+            raise format_error(path, "camera", f"one of {tuple(self._camera)}", repr(frame.camera))
+        try:
+            data = path.read_bytes()
+        except OSError as error:
+            raise format_error(path, "image", "a readable PNG file", error.strerror) from error
+        image = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+        if image is None:
+            raise format_error(
+                path, "image", "a PNG file", f"{len(data)} bytes OpenCV cannot decode"
+            )
+        if image.dtype != np.uint8 or image.shape != (spec.height, spec.width):
+            raise format_error(
+                path,
+                "image",
+                f"uint8 of shape {(spec.height, spec.width)} (HxW) for camera {spec.id!r}",
+                f"{image.dtype} of shape {image.shape}",
+            )
+        return image
+
+    def sweeps(self) -> dict[int, tuple[FrameRecord, ...]]:
+        """The frames grouped by sweep, in sweep order; each group in seq (write) order."""
+        groups: dict[int, list[FrameRecord]] = {}
+        for frame in self.frames:
+            groups.setdefault(frame.sweep, []).append(frame)
+        return {sweep: tuple(groups[sweep]) for sweep in sorted(groups)}
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+    def __iter__(self) -> Iterator[FrameRecord]:
+        return iter(self.frames)
+
+    def _load_frames(self, warnings: list[str]) -> tuple[FrameRecord, ...]:
+        csv_path = self.path / FRAMES_CSV
+        try:
+            data = csv_path.read_bytes()
+        except OSError as error:
+            raise format_error(csv_path, "file", "a frames table", error.strerror) from error
+        lines = data.split(b"\n")
+        # A whole file ends with a line end, leaving an empty last piece; anything else there is
+        # a row whose write was cut short.
+        tail = lines.pop()
+        if not lines or lines[0] != FRAMES_HEADER.encode():
+            found = repr(lines[0].decode("utf-8", "replace") if lines else tail)
+            raise format_error(f"{csv_path} line 1", "header", repr(FRAMES_HEADER), found)
+        if tail:
+            warnings.append(
+                f"{FRAMES_CSV} line {len(lines) + 1}: torn last row ignored (no line end)"
+            )
+
+        # Rows are never skipped in the middle, so record i always comes from line i + 2.
+        records: list[FrameRecord] = []
+        taken: set[tuple[int, str, int]] = set()  # (sweep, camera, laser) already read
+        for number, line in enumerate(lines[1:], start=2):
+            where = f"{csv_path} line {number}"
+            try:
+                record = _parse_row(line)
+            except _Unparsable as error:
+                if number < len(lines) or tail:
+                    raise format_error(where, error.field, error.expected, error.found) from None
+                warnings.append(
+                    f"{FRAMES_CSV} line {number}: torn last row ignored "
+                    f"({error.field}: expected {error.expected}, found {error.found})"
+                )
+                break
+            self._check_record(record, where, records[-1].seq if records else None)
+            key = (record.sweep, record.camera, record.laser)
+            if key in taken:
+                raise format_error(
+                    where,
+                    "laser",
+                    f"one frame per camera and laser in sweep {record.sweep}",
+                    f"a second frame for camera {record.camera!r}, laser {record.laser}",
+                )
+            taken.add(key)
+            records.append(record)
+
+        for index, record in enumerate(records[:-1]):
+            if not (self.path / record.file).is_file():
+                where = f"{csv_path} line {index + 2}"
+                raise format_error(where, "file", "an existing image", f"no {record.file!r}")
+        # Only the last row can name an image that never arrived, e.g. a copy cut short.
+        if records and not (self.path / records[-1].file).is_file():
+            warnings.append(
+                f"{FRAMES_CSV} line {len(records) + 1}: last row ignored, "
+                f"its image {records[-1].file!r} is missing"
+            )
+            records.pop()
+        return tuple(records)
+
+    def _check_record(self, record: FrameRecord, where: str, previous_seq: int | None) -> None:
+        """Refuse a parsable row that no writer of this format could have written."""
+        if record.seq < 0 or (previous_seq is not None and record.seq <= previous_seq):
+            expected = "an integer >= 0" if previous_seq is None else f"more than {previous_seq}"
+            raise format_error(where, "seq", expected, repr(record.seq))
+        if record.sweep < 0:
+            raise format_error(where, "sweep", "an integer >= 0", repr(record.sweep))
+        if record.camera not in self._camera:
+            raise format_error(
+                where, "camera", f"one of {tuple(self._camera)}", repr(record.camera)
+            )
+        if record.laser != AMBIENT_LASER and record.laser not in self.lasers:
+            raise format_error(where, "laser", f"-1 or one of {self.lasers}", repr(record.laser))
+        if record.exposure_us <= 0:
+            raise format_error(
+                where, "exposure_us", "a positive number (µs)", repr(record.exposure_us)
+            )
+        problem = pose_problem(record.pose)
+        if problem is not None:
+            raise format_error(where, "pose", *problem)
+        self._check_path(record.file, where)
+
+    def _check_path(self, file: str, where: str) -> None:
+        """Keep every image path inside the session folder, symlinks resolved."""
+        expected = "a relative posix path inside the session folder"
+        posix = PurePosixPath(file)
+        if not file or "\\" in file or posix.is_absolute() or re.match(r"[A-Za-z]:", file):
+            raise format_error(where, "file", expected, repr(file))
+        if ".." in posix.parts:
+            raise format_error(where, "file", f"{expected} (no '..')", repr(file))
+        resolved = (self.path / file).resolve()
+        if not resolved.is_relative_to(self._root):
+            raise format_error(where, "file", expected, f"{file!r}, which resolves to {resolved}")
+
+    def _stale_temporaries(self) -> list[str]:
+        folders = [self.path] + [self.path / camera.id for camera in self.cameras]
+        return [
+            f"{stale.relative_to(self.path).as_posix()}: stale temporary file ignored "
+            "(a write was cut off)"
+            for folder in folders
+            if folder.is_dir()
+            for stale in sorted(folder.glob(f"*{TMP_SUFFIX}"))
+        ]
+
+
+def _parse_row(line: bytes) -> FrameRecord:
+    """One frames.csv line as a record; raise _Unparsable naming the first bad field."""
+    try:
+        text = line.decode("utf-8")
+    except UnicodeDecodeError:
+        raise _Unparsable("row", "UTF-8 text", repr(line)) from None
+    fields = text.split(",")
+    if len(fields) != len(FRAMES_COLUMNS):
+        expected = f"{len(FRAMES_COLUMNS)} comma-separated fields ({FRAMES_HEADER})"
+        raise _Unparsable("row", expected, f"{len(fields)} fields")
+    row = dict(zip(FRAMES_COLUMNS, fields, strict=True))
+    ints = {}
+    for name in _INT_COLUMNS:
+        if not _INT_TEXT.fullmatch(row[name]):
+            raise _Unparsable(name, "an integer", repr(row[name]))
+        ints[name] = int(row[name])
+    floats = {}
+    for name in ("exposure_us", *POSE_COLUMNS):
+        try:
+            floats[name] = float(row[name])
+        except ValueError:
+            raise _Unparsable(name, "a number", repr(row[name])) from None
+        if not math.isfinite(floats[name]):
+            raise _Unparsable(name, "a finite number", repr(row[name]))
+    return FrameRecord(
+        seq=ints["seq"],
+        sweep=ints["sweep"],
+        t_ns=ints["t_ns"],
+        camera=row["camera"],
+        laser=ints["laser"],
+        exposure_us=floats["exposure_us"],
+        pose=tuple(floats[name] for name in POSE_COLUMNS),
+        file=row["file"],
+    )
+
+
+def _load_info(path: Path) -> dict:
+    """session.yaml, parsed with safe_load and checked field by field."""
+    try:
+        info = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except OSError as error:
+        raise format_error(path, "file", "the session description", error.strerror) from error
+    except (yaml.YAMLError, UnicodeDecodeError) as error:
+        raise format_error(path, "file", "valid YAML", str(error)) from error
+    if not isinstance(info, dict):
+        raise format_error(path, "file", "a mapping", type(info).__name__)
+    _check_version(info, path)
+    rig = info.get("rig")
+    if not isinstance(rig, dict) or not isinstance(rig.get("name"), str) or not rig["name"]:
+        raise format_error(path, "rig", "a mapping with a non-empty 'name'", repr(rig))
+    lasers = info.get("lasers")
+    if (
+        not isinstance(lasers, list)
+        or any(not is_int(laser) or laser < 0 for laser in lasers)
+        or len(set(lasers)) != len(lasers)
+    ):
+        raise format_error(path, "lasers", "a list of distinct integers >= 0", repr(lasers))
+    if info.get("status") not in STATUSES:
+        raise format_error(path, "status", f"one of {STATUSES}", repr(info.get("status")))
+    counts = info.get("counts")
+    if not isinstance(counts, dict) or not is_int(counts.get("frames")) or counts["frames"] < 0:
+        raise format_error(path, "counts", "a mapping with 'frames' >= 0", repr(counts))
+    return info
+
+
+def _check_version(info: dict, path: Path) -> None:
+    readable = f"an integer from 1 to {FORMAT_VERSION} (the versions this software reads)"
+    if "format_version" not in info:
+        raise format_error(path, "format_version", readable, "no format_version field")
+    version = info["format_version"]
+    if not is_int(version) or version < 1:
+        raise format_error(path, "format_version", readable, repr(version))
+    if version > FORMAT_VERSION:
+        raise format_error(
+            path,
+            "format_version",
+            f"{readable}; a newer stripescan is needed",
+            repr(version),
+        )
+
+
+def _cameras(info: dict, path: Path) -> tuple[CameraSpec, ...]:
+    entries = info.get("cameras")
+    if not isinstance(entries, list) or not entries:
+        raise format_error(path, "cameras", "a non-empty list of cameras", repr(entries))
+    cameras = []
+    for index, entry in enumerate(entries):
+        field = f"cameras[{index}]"
+        if not isinstance(entry, dict):
+            raise format_error(path, field, "a mapping", repr(entry))
+        missing = [key for key in _CAMERA_KEYS if key not in entry]
+        if missing:
+            raise format_error(path, field, ", ".join(_CAMERA_KEYS), f"no {', '.join(missing)}")
+        try:
+            cameras.append(CameraSpec(**{key: entry[key] for key in _CAMERA_KEYS}))
+        except SessionFormatError as error:
+            raise SessionFormatError(f"{path}: {field}: {error}") from None
+    ids = [camera.id for camera in cameras]
+    if len(set(ids)) != len(ids):
+        raise format_error(path, "cameras", "distinct camera ids", repr(ids))
+    return tuple(cameras)

@@ -1,0 +1,331 @@
+"""Write a recorded session so that a crash at any instant leaves a readable folder.
+
+Crash-safety order per frame: the PNG goes to a hidden temporary name, is fsync'd and renamed to
+its final name, the folder is fsync'd, and only then is its frames.csv row appended, flushed and
+fsync'd. So every row names a whole image, even after a power cut. Measured on the development
+machine (ext4 on a virtual disk): the fsyncs add 0.7 ms per frame for a tiny image and 2 ms for
+a 640x480 one (0.2 ms of it the frames.csv row), against 22 ms for the level-9 PNG encoding of
+that 640x480 frame, so they are kept per frame rather than deferred to close.
+"""
+
+from __future__ import annotations
+
+import datetime
+import importlib.metadata
+import os
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from types import TracebackType
+
+import cv2
+import numpy as np
+import yaml
+
+from drivers.session_format import (
+    AMBIENT_LASER,
+    CALIBRATION_DIR,
+    FORMAT_VERSION,
+    FRAMES_CSV,
+    FRAMES_HEADER,
+    SESSION_YAML,
+    TMP_SUFFIX,
+    TRUTH_DIR,
+    CameraSpec,
+    FrameRecord,
+    encode_float,
+    format_error,
+    is_int,
+    is_positive_finite,
+    pose_problem,
+)
+
+# Sensor noise makes deflate's string matching useless: Huffman-only coding is smaller on these
+# images (85 KB against 98 KB for a noisy 640x480 stripe frame) and 30x faster (9 ms, not 270).
+_PNG_PARAMS = [
+    cv2.IMWRITE_PNG_COMPRESSION,
+    9,
+    cv2.IMWRITE_PNG_STRATEGY,
+    cv2.IMWRITE_PNG_STRATEGY_HUFFMAN_ONLY,
+]
+
+
+class SessionWriter:
+    """Record frames into a new session folder (mm, s; timestamps in ns).
+
+    ``path`` must not exist or be an empty folder: nothing is ever overwritten. Use as a context
+    manager; leaving the block by an exception (KeyboardInterrupt too) closes the session as
+    "aborted", leaving it normally as "complete". Not thread-safe: write from one thread.
+    """
+
+    def __init__(
+        self,
+        path: str | os.PathLike[str],
+        *,
+        rig_name: str,
+        cameras: Sequence[CameraSpec],
+        lasers: Sequence[int],
+        software_version: str | None = None,
+        metadata: Mapping | None = None,
+    ) -> None:
+        self.path = Path(path)
+        self._cameras = {camera.id: camera for camera in cameras}
+        self._lasers = tuple(lasers)
+        _check_setup(self.path, rig_name, cameras, self._lasers)
+        if self.path.exists() and (not self.path.is_dir() or any(self.path.iterdir())):
+            raise FileExistsError(
+                f"{self.path}: a session is only written into a new or empty folder, "
+                "and this path exists and is not an empty folder"
+            )
+        self._info: dict = {
+            "format_version": FORMAT_VERSION,
+            "rig": {"name": rig_name},
+            "cameras": [_camera_entry(camera) for camera in cameras],
+            "lasers": [int(laser) for laser in self._lasers],
+            "status": "recording",
+            "counts": {},  # filled in by _set_counts; placed here for the file's reading order
+            "software_version": (
+                _installed_version() if software_version is None else software_version
+            ),
+            "created": datetime.datetime.now(datetime.UTC).isoformat(timespec="milliseconds"),
+        }
+        if metadata is not None:
+            self._info["metadata"] = dict(metadata)
+        self._seq = 0
+        self._per_camera = dict.fromkeys(self._cameras, 0)
+        self._taken: set[tuple[int, str, int]] = set()  # (sweep, camera, laser) already written
+        self._closed = False
+        self._set_counts()
+        # Fail on unrepresentable metadata before anything is on disk.
+        session_text = _dump_yaml(self._info, self.path / SESSION_YAML)
+
+        self.path.mkdir(parents=True, exist_ok=True)
+        # Exclusive creation: a second writer racing for the same folder fails here.
+        self._csv = open(self.path / FRAMES_CSV, "x", encoding="utf-8", newline="")
+        self._append_line(FRAMES_HEADER)
+        self.calibration_dir = self.path / CALIBRATION_DIR
+        self.calibration_dir.mkdir()
+        for camera_id in self._cameras:
+            (self.path / camera_id).mkdir()
+        _replace_atomically(self.path / SESSION_YAML, session_text.encode("utf-8"))
+
+    @property
+    def truth_dir(self) -> Path:
+        """SESSION/truth, created on first access (simulated sessions only)."""
+        truth = self.path / TRUTH_DIR
+        truth.mkdir(exist_ok=True)
+        return truth
+
+    def write_frame(
+        self,
+        image: np.ndarray,
+        *,
+        sweep: int,
+        camera: str,
+        laser: int,
+        t_ns: int,
+        exposure_us: float,
+        pose: Sequence[float],
+    ) -> FrameRecord:
+        """Store one 8-bit HxW image and its row; return the row as recorded.
+
+        ``t_ns`` is the capture time (ns), ``exposure_us`` the exposure (µs), ``laser`` -1 for
+        the ambient frame, ``pose`` T_world_flange as x y z (mm) qx qy qz qw.
+        """
+        if self._closed:
+            raise ValueError(f"{self.path}: the session is closed; no more frames can be written")
+        pose = tuple(pose)
+        file = f"{camera}/{self._seq:06d}.png"
+        self._check_frame(
+            image,
+            file,
+            sweep=sweep,
+            camera=camera,
+            laser=laser,
+            t_ns=t_ns,
+            exposure_us=exposure_us,
+            pose=pose,
+        )
+        record = FrameRecord(
+            seq=self._seq,
+            sweep=int(sweep),
+            t_ns=int(t_ns),
+            camera=camera,
+            laser=int(laser),
+            exposure_us=float(exposure_us),
+            pose=tuple(float(v) for v in pose),
+            file=file,
+        )
+        ok, png = cv2.imencode(".png", np.ascontiguousarray(image), _PNG_PARAMS)
+        if not ok:
+            raise OSError(f"{self.path / file}: OpenCV could not encode the image as PNG")
+        _replace_atomically(self.path / file, png.tobytes())
+        self._append_line(_csv_row(record))
+        self._seq += 1
+        self._per_camera[camera] += 1
+        self._taken.add((record.sweep, camera, record.laser))
+        return record
+
+    def close(self, status: str = "complete") -> None:
+        """Write the final status ("complete" or "aborted") and counts; later calls do nothing."""
+        if status not in ("complete", "aborted"):
+            raise format_error(
+                self.path / SESSION_YAML, "status", "'complete' or 'aborted'", repr(status)
+            )
+        if self._closed:
+            return
+        self._closed = True
+        self._csv.close()  # every row was already flushed and fsync'd as it was written
+        self._info["status"] = status
+        self._set_counts()
+        text = _dump_yaml(self._info, self.path / SESSION_YAML)
+        _replace_atomically(self.path / SESSION_YAML, text.encode("utf-8"))
+
+    def __enter__(self) -> SessionWriter:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        traceback: TracebackType | None,
+    ) -> None:
+        self.close("complete" if exc_type is None else "aborted")
+
+    def _check_frame(
+        self,
+        image: np.ndarray,
+        file: str,
+        *,
+        sweep: int,
+        camera: str,
+        laser: int,
+        t_ns: int,
+        exposure_us: float,
+        pose: Sequence[float],
+    ) -> None:
+        """Refuse a frame that the reader would refuse, before anything is written."""
+        where = self.path / file
+        if camera not in self._cameras:
+            raise format_error(where, "camera", f"one of {tuple(self._cameras)}", repr(camera))
+        spec = self._cameras[camera]
+        image = np.asarray(image)
+        if image.dtype != np.uint8 or image.shape != (spec.height, spec.width):
+            raise format_error(
+                where,
+                "image",
+                f"uint8 of shape {(spec.height, spec.width)} (HxW) for camera {camera!r}",
+                f"{image.dtype} of shape {image.shape}",
+            )
+        if not is_int(sweep) or sweep < 0:
+            raise format_error(where, "sweep", "an integer >= 0", repr(sweep))
+        if not is_int(laser) or (laser != AMBIENT_LASER and laser not in self._lasers):
+            raise format_error(where, "laser", f"-1 or one of {self._lasers}", repr(laser))
+        if (sweep, camera, laser) in self._taken:
+            raise format_error(
+                where,
+                "laser",
+                f"one frame per camera and laser in sweep {sweep}",
+                f"a second frame for camera {camera!r}, laser {laser}",
+            )
+        if not is_int(t_ns):
+            raise format_error(where, "t_ns", "an integer (ns)", repr(t_ns))
+        if not is_positive_finite(exposure_us):
+            raise format_error(
+                where, "exposure_us", "a positive finite number (µs)", repr(exposure_us)
+            )
+        problem = pose_problem(pose)
+        if problem is not None:
+            raise format_error(where, "pose", *problem)
+
+    def _append_line(self, line: str) -> None:
+        # One write call per row, so a crash leaves at most one torn row, at the end, without
+        # its newline; the reader recognises and drops it.
+        self._csv.write(line + "\n")
+        self._csv.flush()
+        os.fsync(self._csv.fileno())
+
+    def _set_counts(self) -> None:
+        self._info["counts"] = {
+            "frames": self._seq,
+            "sweeps": len({sweep for sweep, _, _ in self._taken}),
+            "per_camera": dict(self._per_camera),
+        }
+
+
+def _check_setup(
+    path: Path, rig_name: str, cameras: Sequence[CameraSpec], lasers: tuple[int, ...]
+) -> None:
+    where = f"session {path}"
+    if not isinstance(rig_name, str) or not rig_name:
+        raise format_error(where, "rig_name", "a non-empty string", repr(rig_name))
+    ids = [camera.id for camera in cameras]
+    if not ids or len(set(ids)) != len(ids):
+        raise format_error(where, "cameras", "one or more cameras with distinct ids", repr(ids))
+    if any(not is_int(laser) or laser < 0 for laser in lasers) or len(set(lasers)) != len(lasers):
+        raise format_error(where, "lasers", "distinct integers >= 0", repr(lasers))
+
+
+def _camera_entry(camera: CameraSpec) -> dict:
+    return {
+        "id": camera.id,
+        "width": int(camera.width),
+        "height": int(camera.height),
+        "pixel_format": camera.pixel_format,
+        "exposure_us": float(camera.exposure_us),
+    }
+
+
+def _csv_row(record: FrameRecord) -> str:
+    fields = [
+        str(record.seq),
+        str(record.sweep),
+        str(record.t_ns),
+        record.camera,
+        str(record.laser),
+        encode_float(record.exposure_us),
+    ]
+    fields += [encode_float(v) for v in record.pose]
+    fields.append(record.file)
+    return ",".join(fields)
+
+
+def _dump_yaml(info: dict, where: Path) -> str:
+    try:
+        return yaml.safe_dump(info, sort_keys=False, allow_unicode=True)
+    except yaml.YAMLError as error:
+        raise format_error(
+            where,
+            "metadata",
+            "plain YAML values (str, int, float, bool, None, lists, mappings)",
+            str(error),
+        ) from error
+
+
+def _installed_version() -> str:
+    try:
+        return importlib.metadata.version("stripescan")
+    except importlib.metadata.PackageNotFoundError:
+        return "unknown"
+
+
+def _replace_atomically(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` through a hidden temporary file in the same folder.
+
+    The final name only ever holds a complete, fsync'd file.
+    """
+    tmp = path.with_name(f".{path.name}{TMP_SUFFIX}")
+    with open(tmp, "wb") as handle:
+        handle.write(data)
+        handle.flush()
+        os.fsync(handle.fileno())
+    os.replace(tmp, path)
+    _fsync_dir(path.parent)
+
+
+def _fsync_dir(folder: Path) -> None:
+    # Makes the rename durable before the frames.csv row that names the file is written.
+    fd = os.open(folder, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)

@@ -1,0 +1,20 @@
+#!/usr/bin/env bash
+# Installs the Debian packages Open3D needs at run time (libusb for import, Vulkan for its
+# offscreen renderer) when running as root on Debian and they are missing. Elsewhere it only
+# says what is missing, so a developer's own machine is never changed behind their back.
+set -euo pipefail
+packages=(libusb-1.0-0 libvulkan1 mesa-vulkan-drivers)
+command -v dpkg-query >/dev/null 2>&1 || exit 0
+missing=()
+for p in "${packages[@]}"; do
+    dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+done
+[ ${#missing[@]} -eq 0 ] && exit 0
+if [ "$(id -u)" -ne 0 ]; then
+    echo "system-deps: missing Debian packages: ${missing[*]} (run 'sudo apt-get install ${missing[*]}')" >&2
+    exit 0
+fi
+export DEBIAN_FRONTEND=noninteractive
+apt-get install -y -q --no-install-recommends "${missing[@]}" >/dev/null 2>&1 \
+    || { apt-get update -q >/dev/null && apt-get install -y -q --no-install-recommends "${missing[@]}" >/dev/null; }
+echo "system-deps: installed ${missing[*]}"

@@ -1,0 +1,74 @@
+"""The simulated image sensor: optics blur, shot and read noise, quantisation and saturation."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from stripescan.fields import FieldReader
+
+
+@dataclass(frozen=True)
+class Imaging:
+    """How light becomes 8-bit grey levels (DN), and how the scene is lit besides the lasers.
+
+    ``ambient_dn`` is the grey level of a white Lambertian surface under the ambient light alone
+    when it faces ``ambient_direction`` (world frame, the way the light travels);
+    ``ambient_diffuse`` is the share of that light that comes from all directions. Radiance is
+    in DN before noise; ``full_well_e`` electrons make 255 DN, which sets the shot noise; past
+    that the pixel saturates.
+    ``supersample`` odd n casts n×n rays per pixel and averages them (antialiasing).
+    """
+
+    exposure_us: float = 4000.0
+    ambient_dn: float = 24.0
+    ambient_direction: tuple[float, float, float] = (0.3, 0.2, -1.0)
+    ambient_diffuse: float = 0.4
+    blur_sigma_px: float = 0.6
+    full_well_e: float = 10000.0
+    read_noise_dn: float = 0.4
+    black_level_dn: float = 0.0
+    supersample: int = 1
+
+    def expose(self, radiance_dn: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """An 8-bit image (H, W) from noiseless radiance (H, W, DN), using ``rng`` for noise."""
+        image = radiance_dn.astype(np.float32)
+        if self.blur_sigma_px > 0:
+            image = cv2.GaussianBlur(
+                image, (0, 0), self.blur_sigma_px, borderType=cv2.BORDER_REPLICATE
+            )
+        e_per_dn = self.full_well_e / 255.0
+        signal = np.clip(image, 0.0, 255.0 * 1.5)  # the well fills a little past 255 DN
+        # Shot noise as a Gaussian of the Poisson's variance (electron counts here are in the
+        # tens and more, where the two agree), together with the read noise in one draw.
+        sigma = np.sqrt(signal / e_per_dn + self.read_noise_dn**2)
+        dn = signal + self.black_level_dn + sigma * rng.standard_normal(image.shape, np.float32)
+        return np.clip(np.rint(dn), 0, 255).astype(np.uint8)
+
+
+def read_imaging(path: Path, data: Mapping[str, Any]) -> Imaging:
+    """The imaging parameters of a scene's ``imaging`` mapping; defaults fill what is absent."""
+    d = Imaging()
+    f = FieldReader(path, data, "imaging", allowed=set(Imaging.__dataclass_fields__))
+    supersample = f.integer("supersample", default=d.supersample)
+    if supersample < 1 or supersample % 2 == 0:
+        f.fail("supersample", "an odd whole number of at least 1", supersample)
+    direction = f.vector("ambient_direction", 3, default=d.ambient_direction)
+    if np.linalg.norm(direction) == 0:
+        f.fail("ambient_direction", "a non-zero vector", list(direction))
+    return Imaging(
+        exposure_us=f.number("exposure_us", default=d.exposure_us, positive=True),
+        ambient_dn=f.number("ambient_dn", default=d.ambient_dn, low=0.0),
+        ambient_direction=tuple(direction / np.linalg.norm(direction)),
+        ambient_diffuse=f.number("ambient_diffuse", default=d.ambient_diffuse, low=0.0, high=1.0),
+        blur_sigma_px=f.number("blur_sigma_px", default=d.blur_sigma_px, low=0.0),
+        full_well_e=f.number("full_well_e", default=d.full_well_e, positive=True),
+        read_noise_dn=f.number("read_noise_dn", default=d.read_noise_dn, low=0.0),
+        black_level_dn=f.number("black_level_dn", default=d.black_level_dn, low=0.0),
+        supersample=supersample,
+    )

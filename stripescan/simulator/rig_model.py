@@ -1,0 +1,151 @@
+"""The simulated sensor head: two cameras and three laser line projectors in the sensor frame.
+
+The default head looks along sensor +z with the cameras 240 mm apart along sensor x and the
+three laser sheets fanned about sensor y, so that stripes run down the images ("vertical").
+Lengths in mm, angles in degrees.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from calibration.camera import CameraModel
+from calibration.rig import LaserPlane, Rig
+from stripescan.fields import FieldReader
+from stripescan.simulator.poses import look_at
+
+
+@dataclass(frozen=True, eq=False)
+class LaserProjector:
+    """A laser line projector: a sheet of light through ``origin`` (sensor frame, mm).
+
+    The sheet lies in the plane with unit ``normal``; it leaves the origin around the unit
+    ``direction`` (in the plane) within ±``fan_deg``/2. Across the sheet the light falls off as a
+    Gaussian of standard deviation ``sheet_sigma_mm``. ``peak_dn`` is the grey level a white
+    Lambertian surface facing the laser at 500 mm reaches on the sheet's centre line.
+    """
+
+    id: int
+    origin: np.ndarray
+    normal: np.ndarray
+    direction: np.ndarray
+    fan_deg: float = 70.0
+    sheet_sigma_mm: float = 1.5
+    peak_dn: float = 400.0
+
+    def plane(self) -> LaserPlane:
+        return LaserPlane(
+            id=self.id, normal=self.normal, offset_mm=float(self.normal @ self.origin)
+        )
+
+
+@dataclass(frozen=True, eq=False)
+class SimRig:
+    """Cameras with their ``T_sensor_cam``, laser projectors and the hand–eye transform."""
+
+    name: str
+    cameras: tuple[CameraModel, ...]
+    T_sensor_cam: tuple[np.ndarray, ...]
+    lasers: tuple[LaserProjector, ...]
+    T_flange_sensor: np.ndarray
+
+    def calibration(self) -> Rig:
+        """The true calibration of this head, as the rest of the suite reads it."""
+        return Rig(
+            name=self.name,
+            cameras=self.cameras,
+            T_sensor_cam=self.T_sensor_cam,
+            lasers=tuple(p.plane() for p in self.lasers),
+            T_flange_sensor=self.T_flange_sensor,
+            stripe_orientation="vertical",
+        )
+
+
+def _tilted_sheet(tilt_deg: float) -> tuple[list[float], list[float]]:
+    """Normal and direction of a sheet containing sensor y, tilted by ``tilt_deg`` about y."""
+    t = np.radians(tilt_deg)
+    return [float(np.cos(t)), 0.0, float(-np.sin(t))], [float(np.sin(t)), 0.0, float(np.cos(t))]
+
+
+DEFAULT_CAMERAS = (
+    {"name": "cam0", "position_mm": [-120.0, 0.0, 0.0], "look_at_mm": [0.0, 0.0, 700.0]},
+    {"name": "cam1", "position_mm": [120.0, 0.0, 0.0], "look_at_mm": [0.0, 0.0, 700.0]},
+)
+DEFAULT_LASERS = tuple(
+    {"id": k, "origin_mm": [x, 0.0, 0.0], "normal": n, "direction": d}
+    for k, (x, tilt) in enumerate(((-30.0, -15.0), (0.0, 0.0), (30.0, 15.0)))
+    for n, d in [_tilted_sheet(tilt)]
+)
+DEFAULT_HAND_EYE = {"position_mm": [5.0, 40.0, 120.0], "rotation_deg": [1.0, -0.5, 2.0]}
+DEFAULT_DISTORTION = [-0.08, 0.02, 0.0, 0.0, 0.0]
+
+
+def _read_camera(item: FieldReader) -> tuple[CameraModel, np.ndarray]:
+    distortion = item.vector("distortion", default=DEFAULT_DISTORTION)
+    if len(distortion) not in (5, 8):
+        item.fail(
+            "distortion", "5 (plumb_bob) or 8 (rational_polynomial) coefficients", list(distortion)
+        )
+    camera = CameraModel.from_fov(
+        item.text("name"),
+        int(item.number("width", default=640, positive=True)),
+        int(item.number("height", default=480, positive=True)),
+        item.number("hfov_deg", default=60.0, low=1.0, high=170.0),
+        dist=distortion,
+        distortion_model="plumb_bob" if len(distortion) == 5 else "rational_polynomial",
+    )
+    position = item.vector("position_mm", 3)
+    target = item.vector("look_at_mm", 3)
+    if np.linalg.norm(target - position) < 1e-6:
+        item.fail("look_at_mm", "a point away from position_mm", list(target))
+    return camera, look_at(position, target, x_hint=np.array([1.0, 0.0, 0.0]))
+
+
+def _read_laser(item: FieldReader) -> LaserProjector:
+    normal = item.vector("normal", 3)
+    direction = item.vector("direction", 3)
+    normal, direction = normal / np.linalg.norm(normal), direction / np.linalg.norm(direction)
+    if abs(normal @ direction) > 1e-6:
+        item.fail(
+            "direction", "a direction in the sheet (perpendicular to normal)", list(direction)
+        )
+    return LaserProjector(
+        id=item.integer("id"),
+        origin=item.vector("origin_mm", 3),
+        normal=normal,
+        direction=direction,
+        fan_deg=item.number("fan_deg", default=70.0, low=1.0, high=179.0),
+        sheet_sigma_mm=item.number("sheet_sigma_mm", default=1.5, positive=True),
+        peak_dn=item.number("peak_dn", default=400.0, positive=True),
+    )
+
+
+def read_sim_rig(path: Path, data: Mapping[str, Any]) -> SimRig:
+    """The simulated head from a scene's ``rig`` mapping, defaults filling what is absent."""
+    rig = FieldReader(path, data, "rig", allowed={"name", "cameras", "lasers", "T_flange_sensor"})
+    cam_fields = {"name", "width", "height", "hfov_deg", "distortion", "position_mm", "look_at_mm"}
+    cameras = [_read_camera(c) for c in rig.items("cameras", cam_fields, default=DEFAULT_CAMERAS)]
+    laser_fields = {
+        "id",
+        "origin_mm",
+        "normal",
+        "direction",
+        "fan_deg",
+        "sheet_sigma_mm",
+        "peak_dn",
+    }
+    lasers = [
+        _read_laser(item) for item in rig.items("lasers", laser_fields, default=DEFAULT_LASERS)
+    ]
+    return SimRig(
+        name=rig.text("name", default="sim-rig"),
+        cameras=tuple(c for c, _ in cameras),
+        T_sensor_cam=tuple(T for _, T in cameras),
+        lasers=tuple(lasers),
+        T_flange_sensor=rig.pose("T_flange_sensor", default=DEFAULT_HAND_EYE),
+    )

@@ -1,0 +1,28 @@
+"""Small scenes written on the fly for tests: a few sweeps of the Fig. 10 geometry."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import yaml
+
+from tests.conftest import SCENES
+
+
+def short_scene(folder: Path, *, sweeps: int = 3, seed: int = 5, **overrides) -> Path:
+    """The bundled Fig. 10 scene cut down to ``sweeps`` raster steps 40 mm apart (a file in
+    ``folder``); ``overrides`` replace top-level keys of the scene."""
+    scene = yaml.safe_load((SCENES / "fig10.yaml").read_text())
+    scene["seed"] = seed
+    start = 420.0
+    scene["path"] = {
+        "kind": "raster",
+        "height_mm": 1000,
+        "x_mm": [start, start + 40 * (sweeps - 1)],
+        "step_mm": 40,
+        "y_mm": [420],
+    }
+    scene.update(overrides)
+    path = folder / "scene.yaml"
+    path.write_text(yaml.safe_dump(scene, sort_keys=False))
+    return path

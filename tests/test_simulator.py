@@ -1,0 +1,198 @@
+"""The simulator: determinism, truth that agrees with the images and the calibration it writes,
+shadows, and scene-file errors."""
+
+from __future__ import annotations
+
+import csv
+import gzip
+
+import numpy as np
+import pytest
+import yaml
+
+from calibration.rig import load_rig
+from calibration.transforms import invert
+from drivers.session import SessionReader
+from stripescan.fields import SceneFileError
+from stripescan.scene import load_scene
+from stripescan.simulator.record import STRIPES_FILE, VOXELS_FILE, simulate
+from tests.simulated import short_scene
+
+
+def read_truth(session: SessionReader) -> dict[int, dict[str, np.ndarray]]:
+    """True stripe centres per frame seq: rows, cols and world points (mm)."""
+    rows: dict[int, list[list[float]]] = {}
+    with gzip.open(session.truth_dir / STRIPES_FILE, "rt", newline="") as f:
+        for r in csv.DictReader(f):
+            rows.setdefault(int(r["seq"]), []).append(
+                [float(r[k]) for k in ("row", "col", "x", "y", "z")]
+            )
+    return {
+        seq: {
+            "rows": np.array(v)[:, 0].astype(int),
+            "cols": np.array(v)[:, 1],
+            "points": np.array(v)[:, 2:],
+        }
+        for seq, v in rows.items()
+    }
+
+
+@pytest.fixture(scope="module")
+def short_session(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("sim")
+    simulate(load_scene(short_scene(folder)), folder / "session")
+    return SessionReader(folder / "session")
+
+
+def test_session_is_complete_and_laid_out_per_sweep(short_session):
+    assert short_session.complete and short_session.warnings == ()
+    sweeps = short_session.sweeps()
+    assert len(sweeps) == 3
+    for frames in sweeps.values():
+        # ambient first, then each laser, each grabbed by both cameras
+        assert [(f.laser, f.camera) for f in frames] == [
+            (laser, cam) for laser in (-1, 0, 1, 2) for cam in ("cam0", "cam1")
+        ]
+        assert len({f.pose for f in frames}) == 1
+
+
+def test_same_seed_same_session_other_seed_other_noise(short_session, tmp_path):
+    simulate(load_scene(short_scene(tmp_path)), tmp_path / "again")
+    again = SessionReader(tmp_path / "again")
+    for a, b in zip(short_session.frames, again.frames, strict=True):
+        assert np.array_equal(short_session.read_image(a), again.read_image(b))
+    assert (short_session.truth_dir / STRIPES_FILE).read_bytes() != b""
+    assert gzip.decompress(
+        (short_session.truth_dir / STRIPES_FILE).read_bytes()
+    ) == gzip.decompress((again.truth_dir / STRIPES_FILE).read_bytes())
+
+    other = tmp_path / "other"
+    other.mkdir()
+    simulate(load_scene(short_scene(other, sweeps=1, seed=6)), other / "session")
+    first = SessionReader(other / "session").frames[0]
+    difference = short_session.read_image(short_session.frames[0]).astype(int) - SessionReader(
+        other / "session"
+    ).read_image(first)
+    assert 0.3 < np.std(difference) < 3.0  # only the noise differs, by about its own size
+
+
+def test_true_points_lie_on_laser_planes_and_project_to_true_centres(short_session):
+    rig = load_rig(short_session.calibration_dir / "rig.yaml")
+    truth = read_truth(short_session)
+    by_seq = {f.seq: f for f in short_session.frames}
+    checked = 0
+    for seq, t in truth.items():
+        frame = by_seq[seq]
+        k = rig.camera(frame.camera)
+        T_sensor_world = invert(frame.T_world_flange @ rig.T_flange_sensor)
+        points_sensor = t["points"] @ T_sensor_world[:3, :3].T + T_sensor_world[:3, 3]
+        plane = next(p for p in rig.lasers if p.id == frame.laser)
+        assert np.max(np.abs(plane.signed_distance(points_sensor))) < 2e-3
+        T_cam_sensor = invert(rig.T_sensor_cam[k])
+        points_cam = points_sensor @ T_cam_sensor[:3, :3].T + T_cam_sensor[:3, 3]
+        pixels = rig.cameras[k].project(points_cam)
+        assert np.max(np.abs(pixels[:, 0] - t["cols"])) < 2e-3
+        assert np.max(np.abs(pixels[:, 1] - t["rows"])) < 2e-3
+        checked += len(t["rows"])
+    assert checked > 3000
+
+
+def test_rendered_stripes_agree_with_true_centres(short_session):
+    """Background-subtracted centre of mass of each isolated stripe row against the truth."""
+    truth = read_truth(short_session)
+    ambient = {
+        (f.sweep, f.camera): short_session.read_image(f).astype(float)
+        for f in short_session.frames
+        if f.laser == -1
+    }
+    errors = []
+    for frame in short_session.frames:
+        if frame.laser < 0 or frame.seq not in truth:
+            continue
+        t = truth[frame.seq]
+        signal = short_session.read_image(frame) - ambient[(frame.sweep, frame.camera)]
+        counts = np.bincount(t["rows"], minlength=signal.shape[0])
+        for v, u in zip(t["rows"], t["cols"], strict=True):
+            lo, hi = int(round(u)) - 5, int(round(u)) + 6
+            if counts[v] != 1 or lo < 0 or hi > signal.shape[1]:
+                continue
+            window = np.clip(signal[v, lo:hi], 0, None)
+            if window.max() < 40 or window.max() >= 250:  # too faint, or saturated
+                continue
+            # a clean stripe row: the truth on the neighbouring rows agrees with this one
+            near = np.abs(t["rows"] - v) <= 2
+            if np.ptp(t["cols"][near]) > 4:
+                continue
+            errors.append(np.sum(window * np.arange(lo, hi)) / np.sum(window) - u)
+    errors = np.array(errors)
+    assert len(errors) > 1000
+    assert abs(np.mean(errors)) < 0.05
+    assert np.sqrt(np.mean(errors**2)) < 0.15
+
+
+def test_truth_voxels_are_the_voxels_of_the_true_points(short_session):
+    truth = read_truth(short_session)
+    points = np.vstack([t["points"] for t in truth.values()])
+    expected = {tuple(v) for v in np.floor(points / 10.0).astype(int)}
+    with open(short_session.truth_dir / VOXELS_FILE, newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert {(int(r["i"]), int(r["j"]), int(r["k"])) for r in rows} == expected
+    assert {r["role"] for r in rows} == {"cad", "obstacle"}
+    assert sum(int(r["hits"]) for r in rows) == len(points)
+
+
+def test_cast_shadows_are_absent_from_truth(tmp_path):
+    """A slim post under the middle laser: the floor behind it, seen by the cameras, gets no
+    stripe, while the floor beyond the shadow does."""
+    scene = yaml.safe_load(short_scene(tmp_path, sweeps=1).read_text())
+    scene["shapes"] = [s for s in scene["shapes"] if s["name"] == "floor"] + [
+        {
+            "name": "post",
+            "kind": "box",
+            "size_mm": [20, 40, 500],
+            "role": "obstacle",
+            "pose": {"position_mm": [420, 420, 260]},
+        }
+    ]
+    path = tmp_path / "shadow.yaml"
+    path.write_text(yaml.safe_dump(scene))
+    simulate(load_scene(path), tmp_path / "session")
+    session = SessionReader(tmp_path / "session")
+    truth = read_truth(session)
+    # Laser 1 leaves (420, 420, 1000) in the plane x = 420; the post (y 400..440, top z 510)
+    # shadows the floor (z 10) for |y - 420| < 20 * 990 / 490 = 40.4 mm; the cameras, 120 mm
+    # to either side in x, see that band past the post.
+    for frame in session.frames:
+        if frame.laser == 1:
+            points = truth[frame.seq]["points"]
+            floor = points[points[:, 2] < 10.5]
+            offset = np.abs(floor[:, 1] - 420)
+            assert not np.any((offset > 21) & (offset < 39.5))
+            assert np.sum(offset > 45) > 100
+            assert np.allclose(floor[:, 0], 420, atol=0.5)
+
+
+@pytest.mark.parametrize(
+    ("edit", "field"),
+    [
+        (lambda s: s.update(colour="red"), "colour"),
+        (lambda s: s["shapes"][0].update(kind="cone"), "shapes[0].kind"),
+        (lambda s: s["shapes"][1].pop("size_mm"), "shapes[1].size_mm"),
+        (lambda s: s["shapes"][1].update(size_mm=[1, 2]), "shapes[1].size_mm"),
+        (
+            lambda s: s["shapes"][2]["pose"].update(quaternion_xyzw=[0, 0, 0, 2]),
+            "shapes[2].pose.quaternion_xyzw",
+        ),
+        (lambda s: s.update(format_version=7), "format_version"),
+        (lambda s: s["shapes"][3].update(role="maybe"), "shapes[3].role"),
+    ],
+)
+def test_scene_errors_name_the_file_and_field(tmp_path, edit, field):
+    path = short_scene(tmp_path)
+    scene = yaml.safe_load(path.read_text())
+    edit(scene)
+    path.write_text(yaml.safe_dump(scene))
+    with pytest.raises(SceneFileError) as err:
+        load_scene(path)
+    assert err.value.field == field
+    assert str(path) in str(err.value) and field in str(err.value)
