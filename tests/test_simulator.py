@@ -160,12 +160,12 @@ def test_cast_shadows_are_absent_from_truth(tmp_path):
     session = SessionReader(tmp_path / "session")
     truth = read_truth(session)
     # Laser 1 leaves (420, 420, 1000) in the plane x = 420; the post (y 400..440, top z 510)
-    # shadows the floor (z 10) for |y - 420| < 20 * 990 / 490 = 40.4 mm; the cameras, 120 mm
+    # shadows the floor (z 15) for |y - 420| < 20 * 985 / 490 = 40.2 mm; the cameras, 120 mm
     # to either side in x, see that band past the post.
     for frame in session.frames:
         if frame.laser == 1:
             points = truth[frame.seq]["points"]
-            floor = points[points[:, 2] < 10.5]
+            floor = points[points[:, 2] < 15.5]
             offset = np.abs(floor[:, 1] - 420)
             assert not np.any((offset > 21) & (offset < 39.5))
             assert np.sum(offset > 45) > 100

@@ -34,8 +34,11 @@ def look_at(
 
 
 def _raster(path: FieldReader) -> list[np.ndarray]:
-    """Sensor poses looking straight down at world -z, rows along world x, serpentine."""
+    """Sensor poses looking down at world -z, tilted by ``tilt_deg`` about world x (towards +y
+    when positive), along rows parallel to world x, serpentine."""
     height = path.number("height_mm", positive=True)
+    tilt = np.radians(path.number("tilt_deg", default=0.0, low=-60.0, high=60.0))
+    view = np.array([0.0, np.sin(tilt), -np.cos(tilt)])
     x0, x1 = path.vector("x_mm", 2)
     step = path.number("step_mm", positive=True)
     rows = path.vector("y_mm")
@@ -44,7 +47,7 @@ def _raster(path: FieldReader) -> list[np.ndarray]:
     for r, y in enumerate(rows):
         for x in xs if r % 2 == 0 else xs[::-1]:
             position = np.array([x, y, height])
-            poses.append(look_at(position, position - [0.0, 0.0, 1.0], np.array([1.0, 0.0, 0.0])))
+            poses.append(look_at(position, position + view, np.array([1.0, 0.0, 0.0])))
     return poses
 
 
@@ -68,13 +71,15 @@ def scan_path(
 ) -> list[np.ndarray]:
     """The flange poses ``T_world_flange`` (4×4, mm) of a scene's ``path`` mapping, in order.
 
-    ``kind: raster`` takes ``height_mm``, ``x_mm: [start, stop]``, ``step_mm`` and the rows
-    ``y_mm: [...]``; ``kind: views`` takes a list of sensor views.
+    ``kind: raster`` takes ``height_mm``, ``x_mm: [start, stop]``, ``step_mm``, the rows
+    ``y_mm: [...]`` and optionally ``tilt_deg``; ``kind: views`` takes a list of sensor views.
     """
     kind = FieldReader(source, data, "path").choice("kind", ("raster", "views"))
     if kind == "raster":
         sensor_poses = _raster(
-            FieldReader(source, data, "path", {"kind", "height_mm", "x_mm", "step_mm", "y_mm"})
+            FieldReader(
+                source, data, "path", {"kind", "height_mm", "tilt_deg", "x_mm", "step_mm", "y_mm"}
+            )
         )
     else:
         sensor_poses = _views(FieldReader(source, data, "path", {"kind", "views"}))

@@ -1,0 +1,69 @@
+"""The stripescan command: help on every subcommand, simulate and info, bad input."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+from stripescan.cli import build_parser, main
+from tests.simulated import short_scene
+
+
+def subcommands() -> list[str]:
+    parser = build_parser()
+    action = next(a for a in parser._actions if a.dest == "command")
+    return sorted(action.choices)
+
+
+def test_every_subcommand_has_help(capsys):
+    assert {"simulate", "info"} <= set(subcommands())
+    for name in subcommands():
+        with pytest.raises(SystemExit) as done:
+            main([name, "--help"])
+        assert done.value.code == 0
+        assert f"usage: stripescan {name}" in capsys.readouterr().out
+
+
+def test_console_script_runs():
+    result = subprocess.run(
+        [sys.executable, "-m", "stripescan.cli", "--help"], capture_output=True, text=True
+    )
+    assert result.returncode == 0 and "simulate" in result.stdout
+
+
+def test_simulate_then_info(tmp_path, capsys):
+    scene = short_scene(tmp_path, sweeps=1)
+    assert main(["simulate", str(scene), "--out", str(tmp_path / "s"), "--quiet"]) == 0
+    assert "1 sweeps, 8 frames" in capsys.readouterr().out
+    assert main(["info", str(tmp_path / "s")]) == 0
+    out = capsys.readouterr().out
+    assert "status complete, 8 frames in 1 sweeps" in out and "cam1: 640x480 GREY" in out
+
+
+def test_simulate_refuses_to_overwrite_a_session(tmp_path, capsys):
+    scene = short_scene(tmp_path, sweeps=1)
+    (tmp_path / "s").mkdir()
+    (tmp_path / "s" / "keep.txt").write_text("precious")
+    assert main(["simulate", str(scene), "--out", str(tmp_path / "s")]) == 2
+    assert "exists and is not empty" in capsys.readouterr().err
+    assert (tmp_path / "s" / "keep.txt").read_text() == "precious"
+
+
+def test_bad_scene_is_a_clear_error(tmp_path, capsys):
+    scene = tmp_path / "bad.yaml"
+    scene.write_text("format_version: 1\nname: x\nshapes: []\npath: {kind: spiral}\n")
+    assert main(["simulate", str(scene), "--out", str(tmp_path / "s")]) == 2
+    err = capsys.readouterr().err
+    assert "bad.yaml" in err and "path.kind" in err and "spiral" in err
+    assert not (tmp_path / "s").exists()
+
+
+def test_info_on_a_torn_session_exits_1(tmp_path, capsys):
+    scene = short_scene(tmp_path, sweeps=1)
+    main(["simulate", str(scene), "--out", str(tmp_path / "s"), "--quiet"])
+    info = tmp_path / "s" / "session.yaml"
+    info.write_text(info.read_text().replace("status: complete", "status: recording"))
+    assert main(["info", str(tmp_path / "s")]) == 1
+    assert "warning" in capsys.readouterr().out
