@@ -33,7 +33,8 @@ SCENE_FILE = "scene.yaml"
 
 @dataclass(frozen=True)
 class SimulationSummary:
-    """What a simulation wrote: counts, and the seconds spent rendering frames (not writing)."""
+    """What a simulation wrote: counts, and the seconds spent rendering frames (ray casting,
+    shading and exposure; not truth or writing)."""
 
     sweeps: int
     frames: int
@@ -81,7 +82,9 @@ def simulate(
             position, quaternion = matrix_to_pose(T_world_flange)
             pose = (*position, *quaternion)
             lasers = renderer.lasers_in_world(T_world_flange)
+            started = time.perf_counter()
             hits = [renderer.cast_camera(T_world_flange, k) for k in range(len(cameras))]
+            render_seconds += time.perf_counter() - started
             for slot, laser in enumerate([None, *lasers]):
                 for k, spec in enumerate(cameras):
                     started = time.perf_counter()
