@@ -56,6 +56,16 @@ def _is_unit(vector: np.ndarray) -> bool:
     return abs(float(np.linalg.norm(vector)) - 1.0) <= UNIT_TOLERANCE
 
 
+def _require_unit(check: FieldChecker, field: str, vector: np.ndarray, what: str) -> None:
+    """Fail ``field`` unless ``vector`` has unit norm."""
+    if not _is_unit(vector):
+        check.fail(
+            field,
+            f"{what} (norm 1 ± {UNIT_TOLERANCE:g})",
+            got=f"norm {np.linalg.norm(vector):.9g}",
+        )
+
+
 def _first_duplicate(items: Iterable[Hashable]) -> Hashable | None:
     seen: set[Hashable] = set()
     for item in items:
@@ -203,12 +213,7 @@ def _read_pose(check: FieldChecker, field: str, value: Any) -> np.ndarray:
     node = check.mapping(field, value, required=("position_mm", "quaternion_xyzw"))
     position = check.numbers(child(field, "position_mm"), node["position_mm"], (3,))
     quaternion = check.numbers(child(field, "quaternion_xyzw"), node["quaternion_xyzw"], (4,))
-    if not _is_unit(quaternion):
-        check.fail(
-            child(field, "quaternion_xyzw"),
-            f"a unit quaternion (norm 1 ± {UNIT_TOLERANCE:g})",
-            got=f"norm {np.linalg.norm(quaternion):.9g}",
-        )
+    _require_unit(check, child(field, "quaternion_xyzw"), quaternion, "a unit quaternion")
     return pose_to_matrix(position, quaternion)
 
 
@@ -260,12 +265,7 @@ def _read_lasers(check: FieldChecker, value: Any) -> list[LaserPlane]:
         if laser_id in (laser.id for laser in lasers):
             check.fail(child(field, "id"), "an id no other laser has", got=laser_id)
         normal = check.numbers(child(field, "normal"), node["normal"], (3,))
-        if not _is_unit(normal):
-            check.fail(
-                child(field, "normal"),
-                f"a unit vector (norm 1 ± {UNIT_TOLERANCE:g})",
-                got=f"norm {np.linalg.norm(normal):.9g}",
-            )
+        _require_unit(check, child(field, "normal"), normal, "a unit vector")
         offset = check.number(child(field, "offset_mm"), node["offset_mm"])
         lasers.append(LaserPlane(laser_id, normal, offset))
     return lasers

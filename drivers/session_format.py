@@ -121,6 +121,17 @@ class FrameRecord:
         return transform
 
 
+def check_image(where: object, image: np.ndarray, spec: CameraSpec) -> None:
+    """Raise a SessionFormatError naming ``where`` unless ``image`` is uint8 HxW of ``spec``."""
+    if image.dtype != np.uint8 or image.shape != (spec.height, spec.width):
+        raise format_error(
+            where,
+            "image",
+            f"uint8 of shape {(spec.height, spec.width)} (HxW) for camera {spec.id!r}",
+            f"{image.dtype} of shape {image.shape}",
+        )
+
+
 def is_int(value: object) -> bool:
     """True for an integer that is not a bool (numpy integers included)."""
     return isinstance(value, int | np.integer) and not isinstance(value, bool | np.bool_)

@@ -32,6 +32,7 @@ from drivers.session_format import (
     CameraSpec,
     FrameRecord,
     SessionFormatError,
+    check_image,
     format_error,
     is_int,
     pose_problem,
@@ -104,13 +105,7 @@ class SessionReader:
             raise format_error(
                 path, "image", "a PNG file", f"{len(data)} bytes OpenCV cannot decode"
             )
-        if image.dtype != np.uint8 or image.shape != (spec.height, spec.width):
-            raise format_error(
-                path,
-                "image",
-                f"uint8 of shape {(spec.height, spec.width)} (HxW) for camera {spec.id!r}",
-                f"{image.dtype} of shape {image.shape}",
-            )
+        check_image(path, image, spec)
         return image
 
     def sweeps(self) -> dict[int, tuple[FrameRecord, ...]]:

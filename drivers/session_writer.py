@@ -32,6 +32,7 @@ from drivers.session_format import (
     TRUTH_DIR,
     CameraSpec,
     FrameRecord,
+    check_image,
     encode_float,
     format_error,
     is_int,
@@ -209,13 +210,7 @@ class SessionWriter:
             raise format_error(where, "camera", f"one of {tuple(self._cameras)}", repr(camera))
         spec = self._cameras[camera]
         image = np.asarray(image)
-        if image.dtype != np.uint8 or image.shape != (spec.height, spec.width):
-            raise format_error(
-                where,
-                "image",
-                f"uint8 of shape {(spec.height, spec.width)} (HxW) for camera {camera!r}",
-                f"{image.dtype} of shape {image.shape}",
-            )
+        check_image(where, image, spec)
         if not is_int(sweep) or sweep < 0:
             raise format_error(where, "sweep", "an integer >= 0", repr(sweep))
         if not is_int(laser) or (laser != AMBIENT_LASER and laser not in self._lasers):
