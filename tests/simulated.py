@@ -6,6 +6,9 @@ from pathlib import Path
 
 import yaml
 
+from drivers.session import SessionReader
+from stripescan.scene import load_scene
+from stripescan.simulator.record import simulate
 from tests.conftest import SCENES
 
 
@@ -26,3 +29,13 @@ def short_scene(folder: Path, *, sweeps: int = 3, seed: int = 5, **overrides) ->
     path = folder / "scene.yaml"
     path.write_text(yaml.safe_dump(scene, sort_keys=False))
     return path
+
+
+def floor_and(folder: Path, shape: dict, *, sweeps: int = 1) -> SessionReader:
+    """Record the short scan of :func:`short_scene` over the floor and one other ``shape``
+    (a scene-file mapping) into ``folder``/session."""
+    scene = yaml.safe_load(short_scene(folder, sweeps=sweeps).read_text())
+    scene["shapes"] = [s for s in scene["shapes"] if s["name"] == "floor"] + [shape]
+    (folder / "scene.yaml").write_text(yaml.safe_dump(scene))
+    simulate(load_scene(folder / "scene.yaml"), folder / "session")
+    return SessionReader(folder / "session")

@@ -11,7 +11,7 @@ from drivers.session import SessionReader
 from stripescan.scene import load_scene
 from stripescan.simulator.record import simulate
 from tests.conftest import SCENES
-from tests.simulated import short_scene
+from tests.simulated import floor_and
 from tests.test_simulator import read_truth
 
 
@@ -19,8 +19,8 @@ def test_a_mesh_file_is_scanned_where_it_stands(tmp_path):
     sphere = o3d.geometry.TriangleMesh.create_sphere(radius=0.12, resolution=60)
     sphere.compute_triangle_normals()
     o3d.io.write_triangle_mesh(str(tmp_path / "ball.stl"), sphere)  # metres, as CAD often is
-    scene = yaml.safe_load(short_scene(tmp_path, sweeps=2).read_text())
-    scene["shapes"] = [s for s in scene["shapes"] if s["name"] == "floor"] + [
+    session = floor_and(
+        tmp_path,
         {
             "name": "ball",
             "kind": "mesh",
@@ -28,12 +28,9 @@ def test_a_mesh_file_is_scanned_where_it_stands(tmp_path):
             "scale": 1000.0,
             "role": "obstacle",
             "pose": {"position_mm": [440, 420, 135]},
-        }
-    ]
-    path = tmp_path / "mesh.yaml"
-    path.write_text(yaml.safe_dump(scene))
-    simulate(load_scene(path), tmp_path / "session")
-    session = SessionReader(tmp_path / "session")
+        },
+        sweeps=2,
+    )
     points = np.vstack([t["points"] for t in read_truth(session).values()])
     on_ball = points[points[:, 2] > 20]
     radius = np.linalg.norm(on_ball - [440, 420, 135], axis=1)

@@ -16,7 +16,7 @@ from drivers.session import SessionReader
 from stripescan.fields import SceneFileError
 from stripescan.scene import load_scene
 from stripescan.simulator.record import STRIPES_FILE, VOXELS_FILE, simulate
-from tests.simulated import short_scene
+from tests.simulated import floor_and, short_scene
 
 
 def read_truth(session: SessionReader) -> dict[int, dict[str, np.ndarray]]:
@@ -144,20 +144,16 @@ def test_truth_voxels_are_the_voxels_of_the_true_points(short_session):
 def test_cast_shadows_are_absent_from_truth(tmp_path):
     """A slim post under the middle laser: the floor behind it, seen by the cameras, gets no
     stripe, while the floor beyond the shadow does."""
-    scene = yaml.safe_load(short_scene(tmp_path, sweeps=1).read_text())
-    scene["shapes"] = [s for s in scene["shapes"] if s["name"] == "floor"] + [
+    session = floor_and(
+        tmp_path,
         {
             "name": "post",
             "kind": "box",
             "size_mm": [20, 40, 500],
             "role": "obstacle",
             "pose": {"position_mm": [420, 420, 260]},
-        }
-    ]
-    path = tmp_path / "shadow.yaml"
-    path.write_text(yaml.safe_dump(scene))
-    simulate(load_scene(path), tmp_path / "session")
-    session = SessionReader(tmp_path / "session")
+        },
+    )
     truth = read_truth(session)
     # Laser 1 leaves (420, 420, 1000) in the plane x = 420; the post (y 400..440, top z 510)
     # shadows the floor (z 15) for |y - 420| < 20 * 985 / 490 = 40.2 mm; the cameras, 120 mm
