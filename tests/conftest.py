@@ -5,11 +5,17 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENES = ROOT / "fixtures" / "scenes"
 SESSIONS = ROOT / "fixtures" / "sessions"
 SHARED_DATA = ROOT.parent / "shared" / "data"
+
+# Tests check results, not speed (benchmarks/ measures that): no per-example deadline, which a
+# cold first run — imports, caches — can overrun without anything being wrong.
+settings.register_profile("stripescan", deadline=None)
+settings.load_profile("stripescan")
 
 
 def pytest_addoption(parser: pytest.Parser) -> None:
