@@ -62,7 +62,8 @@ class Workspace:
 
 @dataclass(frozen=True)
 class Target:
-    """A planar calibration target printed on a plate; local x, y span the board, z its normal.
+    """A planar calibration target printed on a plate: local x along its columns, y along its
+    rows, z into the plate (OpenCV's board convention), the printed face at z = 0.
 
     ``inner_corners`` is (columns, rows) of inner corners for a chessboard; a ChArUco board of
     (columns + 1) × (rows + 1) squares has the same inner corners. The board's local origin is
