@@ -39,6 +39,7 @@ from drivers.session_format import (
     is_positive_finite,
     pose_problem,
 )
+from drivers.session_reader import SessionReader
 
 # Sensor noise makes deflate's string matching useless: Huffman-only coding is smaller on these
 # images (85 KB against 98 KB for a noisy 640x480 stripe frame) and 30x faster (9 ms, not 270).
@@ -91,11 +92,7 @@ class SessionWriter:
         }
         if metadata is not None:
             self._info["metadata"] = dict(metadata)
-        self._seq = 0
-        self._per_camera = dict.fromkeys(self._cameras, 0)
-        self._taken: set[tuple[int, str, int]] = set()  # (sweep, camera, laser) already written
-        self._closed = False
-        self._set_counts()
+        self._start_counting(())
         # Fail on unrepresentable metadata before anything is on disk.
         session_text = _dump_yaml(self._info, self.path / SESSION_YAML)
 
@@ -108,6 +105,55 @@ class SessionWriter:
         for camera_id in self._cameras:
             (self.path / camera_id).mkdir()
         _replace_atomically(self.path / SESSION_YAML, session_text.encode("utf-8"))
+
+    @classmethod
+    def resume(cls, path: str | os.PathLike[str]) -> SessionWriter:
+        """Reopen a session that was cut off ("recording" or "aborted") to append more frames.
+
+        What the reader drops from a crash — a torn last frames.csv row, or a last row whose
+        image never arrived — is cut from frames.csv, so the next frame takes that row's place
+        (and its sequence number). Numbering of seq continues; the caller decides which sweep
+        and laser come next (``recorded`` holds what is there). A complete session is refused:
+        it was closed on purpose.
+        """
+        reader = SessionReader(path)
+        if reader.status == "complete":
+            raise format_error(
+                reader.path / SESSION_YAML,
+                "status",
+                "'recording' or 'aborted' (a session that was cut off)",
+                "'complete': the session was closed normally and is not resumed",
+            )
+        writer = cls.__new__(cls)
+        writer.path = reader.path
+        writer._cameras = {camera.id: camera for camera in reader.cameras}
+        writer._lasers = reader.lasers
+        writer._info = dict(reader.info)
+        writer._info["status"] = "recording"
+        stamp = datetime.datetime.now(datetime.UTC).isoformat(timespec="milliseconds")
+        writer._info["resumed"] = [*writer._info.get("resumed", []), stamp]
+        writer._start_counting(reader.frames)
+        _truncate_after_rows(reader.path / FRAMES_CSV, len(reader.frames))
+        writer._csv = open(reader.path / FRAMES_CSV, "a", encoding="utf-8", newline="")
+        writer.calibration_dir = reader.path / CALIBRATION_DIR
+        text = _dump_yaml(writer._info, writer.path / SESSION_YAML)
+        _replace_atomically(writer.path / SESSION_YAML, text.encode("utf-8"))
+        return writer
+
+    @property
+    def cameras(self) -> tuple[CameraSpec, ...]:
+        """The cameras of the session, as recorded in session.yaml."""
+        return tuple(self._cameras.values())
+
+    @property
+    def lasers(self) -> tuple[int, ...]:
+        """The laser indices of the session."""
+        return self._lasers
+
+    @property
+    def recorded(self) -> frozenset[tuple[int, str, int]]:
+        """(sweep, camera, laser) of every frame written so far, resumed ones included."""
+        return frozenset(self._taken)
 
     @property
     def truth_dir(self) -> Path:
@@ -239,6 +285,17 @@ class SessionWriter:
         self._csv.flush()
         os.fsync(self._csv.fileno())
 
+    def _start_counting(self, frames: Sequence[FrameRecord]) -> None:
+        """Set the running counts from the frames already in the session (none when new)."""
+        self._seq = frames[-1].seq + 1 if frames else 0
+        self._per_camera = dict.fromkeys(self._cameras, 0)
+        for frame in frames:
+            self._per_camera[frame.camera] += 1
+        # (sweep, camera, laser) already written: the format allows one frame for each.
+        self._taken: set[tuple[int, str, int]] = {(f.sweep, f.camera, f.laser) for f in frames}
+        self._closed = False
+        self._set_counts()
+
     def _set_counts(self) -> None:
         self._info["counts"] = {
             "frames": self._seq,
@@ -301,6 +358,18 @@ def _installed_version() -> str:
         return importlib.metadata.version("stripescan")
     except importlib.metadata.PackageNotFoundError:
         return "unknown"
+
+
+def _truncate_after_rows(csv_path: Path, rows: int) -> None:
+    """Cut frames.csv after its header and first ``rows`` rows (a torn or orphan tail)."""
+    data = csv_path.read_bytes()
+    end = 0
+    for _ in range(rows + 1):
+        end = data.index(b"\n", end) + 1
+    if end < len(data):
+        with open(csv_path, "r+b") as handle:
+            handle.truncate(end)
+            os.fsync(handle.fileno())
 
 
 def _replace_atomically(path: Path, data: bytes) -> None:

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import argparse
 import shutil
+import signal
 import sys
+import time
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -12,6 +14,7 @@ from stripescan import __version__
 
 
 def _simulate(args: argparse.Namespace) -> int:
+    from stripescan.progress import ProgressBar
     from stripescan.scene import load_scene
     from stripescan.simulator.record import simulate
 
@@ -26,10 +29,7 @@ def _simulate(args: argparse.Namespace) -> int:
             return 2
         shutil.rmtree(args.out)
 
-    def progress(done: int, total: int) -> None:
-        if not args.quiet:
-            print(f"\rsweep {done}/{total}", end="" if done < total else "\n", file=sys.stderr)
-
+    progress = ProgressBar("sweeps", quiet=args.quiet)
     summary = simulate(scene, args.out, seed=args.seed, progress=progress)
     per_frame_ms = 1000 * summary.render_seconds / max(summary.frames, 1)
     print(
@@ -59,6 +59,95 @@ def _info(args: argparse.Namespace) -> int:
     for warning in session.warnings:
         print(f"  warning: {warning}")
     return 0 if session.complete else 1
+
+
+def _scan(args: argparse.Namespace) -> int:
+    from drivers.camera import CameraError
+    from drivers.laser_board import BoardError
+    from stripescan.progress import ProgressBar
+    from stripescan.rig_config import load_rig_config
+    from stripescan.scan import Terminated, scan
+
+    config = load_rig_config(args.rig)
+
+    def terminate(signum: int, frame: object) -> None:
+        raise Terminated
+
+    previous = signal.signal(signal.SIGTERM, terminate)
+    try:
+        summary = scan(
+            config,
+            args.out,
+            sweeps=args.sweeps,
+            resume=args.resume,
+            board_port=args.board,
+            progress=ProgressBar("sweeps", quiet=args.quiet),
+        )
+    except KeyboardInterrupt:
+        return _scan_stopped("interrupted", args.out, 130)
+    except Terminated:
+        return _scan_stopped("terminated", args.out, 143)
+    except (BoardError, CameraError) as exc:
+        return _scan_stopped(str(exc), args.out, 1)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    verb = "resumed" if summary.resumed else "recorded"
+    print(
+        f"{summary.path}: {verb} {summary.frames_written} frames in {summary.seconds:.1f} s; "
+        f"{summary.frames_total} frames in {summary.sweeps} sweeps"
+    )
+    return 0
+
+
+def _scan_stopped(reason: str, out: Path, status: int) -> int:
+    """Say why a scan stopped and what of the session is kept; return the exit status."""
+    from drivers.session import SessionFormatError, SessionReader
+
+    try:
+        kept = f"{out} keeps {len(SessionReader(out))} frames (complete it with --resume)"
+    except (SessionFormatError, OSError):
+        kept = "no session was recorded"
+    print(f"stripescan scan: {reason}; the lasers are off; {kept}", file=sys.stderr)
+    return status
+
+
+def _devices(args: argparse.Namespace) -> int:
+    from drivers.devices import describe_devices
+
+    print(describe_devices())
+    return 0
+
+
+def _emulate_board(args: argparse.Namespace) -> int:
+    from drivers.board_emulator import BoardEmulator
+
+    def terminate(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, terminate)
+    emulator = BoardEmulator(
+        dialect=args.dialect,
+        lasers=args.lasers,
+        watchdog_ms=args.watchdog_ms,
+        max_on_ms=args.max_on_ms,
+        log_path=args.log,
+    )
+    with emulator:
+        # The first line is the device for a rig file or --board; scripts read it.
+        print(emulator.device, flush=True)
+        shown = 0
+        try:
+            while True:
+                events = emulator.events()
+                for event in events[shown:]:
+                    if not args.quiet:
+                        print(f"{event.t_s:.3f} s: mask {event.mask:#05b} ({event.reason})")
+                shown = len(events)
+                sys.stdout.flush()
+                time.sleep(0.05)
+        except KeyboardInterrupt:
+            pass
+    return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -98,6 +187,53 @@ def build_parser() -> argparse.ArgumentParser:
     )
     info.add_argument("session", type=Path, metavar="SESSION", help="the session folder")
     info.set_defaults(run=_info)
+
+    scan = commands.add_parser(
+        "scan",
+        help="record sweeps from the rig's cameras and laser board into a session",
+        description="Open the cameras and laser board that RIG.yaml names, then record sweeps "
+        "(the ambient frame, then each laser in turn, every camera) into a new session folder, "
+        "with each frame's robot pose. Ctrl-C or SIGTERM stops cleanly: lasers off, the "
+        "session kept as 'aborted', to be completed with --resume.",
+    )
+    scan.add_argument("--rig", type=Path, required=True, metavar="RIG.yaml", help="the rig file")
+    scan.add_argument(
+        "--out", type=Path, required=True, metavar="SESSION", help="the session folder"
+    )
+    scan.add_argument("--sweeps", type=int, help="sweeps to record (default: the rig file's)")
+    scan.add_argument(
+        "--board", metavar="PORT", help="the laser board's port, instead of the rig file's"
+    )
+    scan.add_argument(
+        "--resume",
+        action="store_true",
+        help="complete a session that was cut off, from its first missing frame",
+    )
+    scan.add_argument("--quiet", action="store_true", help="no progress bar on stderr")
+    scan.set_defaults(run=_scan)
+
+    devices = commands.add_parser(
+        "devices",
+        help="list cameras and serial ports",
+        description="List the V4L2 capture devices with their stable names "
+        "(/dev/v4l/by-id, by-path) and the serial ports, for a rig file.",
+    )
+    devices.set_defaults(run=_devices)
+
+    emulate = commands.add_parser(
+        "emulate-board",
+        help="run the laser board's firmware emulator on a pseudo-terminal",
+        description="Start the laser board emulator on a new pseudo-terminal and print its "
+        "device path (point a rig file's board.port or `scan --board` at it); then print "
+        "every laser change until Ctrl-C or SIGTERM.",
+    )
+    emulate.add_argument("--dialect", choices=("stripescan", "horus"), default="stripescan")
+    emulate.add_argument("--lasers", type=int, default=3, help="laser outputs (default 3)")
+    emulate.add_argument("--watchdog-ms", type=int, default=500, help="watchdog period, ms")
+    emulate.add_argument("--max-on-ms", type=int, default=2000, help="maximum on-time, ms")
+    emulate.add_argument("--log", type=Path, help="also append laser changes to this CSV file")
+    emulate.add_argument("--quiet", action="store_true", help="print only the device path")
+    emulate.set_defaults(run=_emulate_board)
     return parser
 
 

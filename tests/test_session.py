@@ -377,6 +377,63 @@ def test_torn_last_row_with_line_end_is_dropped(tmp_path: Path) -> None:
     assert_images_match(reader, records[:-1])
 
 
+def _write_rest(writer: SessionWriter, records: list[FrameRecord], start: int) -> None:
+    """Write records[start:] again through ``writer``, as the interrupted writer would have."""
+    for record in records[start:]:
+        writer.write_frame(
+            image_for(record.seq),
+            sweep=record.sweep,
+            camera=record.camera,
+            laser=record.laser,
+            t_ns=record.t_ns,
+            exposure_us=record.exposure_us,
+            pose=record.pose,
+        )
+
+
+def test_resume_after_a_torn_row_continues_in_its_place(tmp_path: Path) -> None:
+    whole = record_session(tmp_path / "whole", sweeps=2)
+    session = tmp_path / "s"
+    record_session(session, sweeps=2, close=False)
+    csv = session / "frames.csv"
+    csv.write_bytes(csv.read_bytes()[:-10])  # cut off mid-row, status still "recording"
+
+    with SessionWriter.resume(session) as writer:
+        assert (1, "cam1", 2) not in writer.recorded and (1, "cam1", 1) in writer.recorded
+        _write_rest(writer, whole, start=len(whole) - 1)
+    reader = SessionReader(session)
+    assert reader.complete and reader.warnings == ()
+    assert_images_match(reader, whole)
+    assert len(reader.info["resumed"]) == 1
+    assert (session / "frames.csv").read_bytes() == (tmp_path / "whole" / "frames.csv").read_bytes()
+
+
+def test_resume_of_an_aborted_session_appends_and_refuses_duplicates(tmp_path: Path) -> None:
+    whole = record_session(tmp_path / "whole", sweeps=2)
+    session = tmp_path / "s"
+    with pytest.raises(KeyboardInterrupt):
+        with SessionWriter(session, rig_name="bench", cameras=CAMERAS, lasers=LASERS) as first:
+            _write_rest(first, whole[:5], start=0)
+            raise KeyboardInterrupt
+    assert SessionReader(session).status == "aborted"
+
+    with SessionWriter.resume(session) as writer:
+        assert writer.cameras == CAMERAS and writer.lasers == LASERS
+        with pytest.raises(SessionFormatError, match="a second frame for camera 'cam0', laser 0"):
+            _write_rest(writer, whole, start=1)
+        _write_rest(writer, whole, start=5)
+    assert_images_match(SessionReader(session), whole)
+
+
+def test_resume_refuses_a_complete_session_and_changes_nothing(tmp_path: Path) -> None:
+    session = tmp_path / "s"
+    record_session(session, sweeps=1)
+    before = {p: p.read_bytes() for p in session.rglob("*") if p.is_file()}
+    with pytest.raises(SessionFormatError, match="'complete': the session was closed normally"):
+        SessionWriter.resume(session)
+    assert {p: p.read_bytes() for p in session.rglob("*") if p.is_file()} == before
+
+
 def test_torn_middle_row_is_an_error(tmp_path: Path) -> None:
     session = tmp_path / "s"
     record_session(session, sweeps=1)

@@ -1,0 +1,163 @@
+"""One camera interface, backends chosen by name (as python-can's ``Bus`` and its interfaces).
+
+A backend is a subclass of :class:`Camera`; :data:`CAMERA_BACKENDS` maps its name to
+``module:class``, and the module is imported only when that backend is asked for, so the
+playback backend never loads OpenCV's capture code and the V4L2 backend never reads sessions.
+
+The grab/retrieve split exists for the rig: after switching a laser it calls ``grab()`` on both
+cameras back to back and only then ``retrieve()`` on both, so that the two exposures are as
+close in time as the cameras allow. ``grab()`` must therefore be cheap — it waits for the next
+fresh frame and notes its timestamp, nothing more — and ``retrieve()`` does the decoding.
+"""
+
+from __future__ import annotations
+
+import importlib
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from types import TracebackType
+from typing import Any
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One image from a camera.
+
+    ``image`` is uint8, H x W, single channel (the luma plane for YUYV). ``seq`` counts the
+    frames this camera took since it was opened, the discarded stale ones included. ``t_ns`` is
+    the kernel capture timestamp in ns (V4L2: CLOCK_MONOTONIC, the clock of
+    ``time.monotonic_ns()``; playback: the recorded ``t_ns``). ``exposure_us`` is in µs.
+    """
+
+    image: np.ndarray
+    camera: str
+    seq: int
+    t_ns: int
+    exposure_us: float
+
+
+@dataclass(frozen=True)
+class CameraSettings:
+    """A camera's settings as read back from the device (pixels, FourCC text, µs)."""
+
+    width: int
+    height: int
+    pixel_format: str
+    exposure_us: float
+
+
+class CameraError(RuntimeError):
+    """A camera failed; the message names the device."""
+
+
+class CameraDisconnected(CameraError):
+    """Reads kept failing after the bounded number of reopen attempts."""
+
+
+class CameraConfigError(CameraError):
+    """A setting was refused, or read back different from what was asked for."""
+
+
+class PlaybackMismatch(CameraError):
+    """The laser the rig says is on differs from the one the recorded frame was taken with."""
+
+
+class PlaybackExhausted(CameraError):
+    """There are no more recorded frames for this camera."""
+
+
+class Camera(ABC):
+    """A camera: open it (or use it as a context manager), configure it, then grab and retrieve.
+
+    Call order: ``open()``, ``configure(...)``, then per image ``grab()`` and ``retrieve()`` (or
+    ``read()`` for both); ``lighting_changed()`` whenever the rig switches a laser; ``close()``
+    at the end (idempotent). ``grab()`` is cheap and ``retrieve()`` decodes (see the module
+    docstring for why).
+    """
+
+    def __init__(self, camera_id: str) -> None:
+        if not isinstance(camera_id, str) or not camera_id:
+            raise ValueError(f"camera id must be a non-empty string, got {camera_id!r}")
+        self.id = camera_id
+
+    @abstractmethod
+    def open(self) -> None:
+        """Acquire the device (or recording); a failure raises CameraError naming it."""
+
+    @abstractmethod
+    def close(self) -> None:
+        """Release the device; calling it again, or on a camera never opened, does nothing."""
+
+    def __enter__(self) -> Camera:
+        self.open()
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        traceback: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    @abstractmethod
+    def configure(
+        self, *, width: int, height: int, pixel_format: str, exposure_us: float
+    ) -> CameraSettings:
+        """Apply size (pixels), a lossless pixel format and a manual exposure (µs).
+
+        Returns the settings read back from the device; raises CameraConfigError when one is
+        refused or reads back different.
+        """
+
+    @abstractmethod
+    def lighting_changed(self, laser: int, t_ns: int) -> None:
+        """Tell the camera the rig switched the lasers.
+
+        The rig calls this right after the laser board acknowledged a switch: ``laser`` is the
+        one now on (-1 = all off), ``t_ns`` is ``time.monotonic_ns()`` at the acknowledgement.
+        Frames exposed before ``t_ns`` are stale and the next ``grab()`` skips them.
+        """
+
+    @abstractmethod
+    def grab(self) -> None:
+        """Take the next fresh frame into the driver, discarding stale ones; no decoding."""
+
+    @abstractmethod
+    def retrieve(self) -> Frame:
+        """Decode the frame the last ``grab()`` took; CameraError if there is none."""
+
+    def read(self) -> Frame:
+        """``grab()`` then ``retrieve()``."""
+        self.grab()
+        return self.retrieve()
+
+
+CAMERA_BACKENDS: dict[str, str] = {
+    "v4l2": "drivers.v4l2_camera:V4L2Camera",
+    "playback": "drivers.playback_camera:PlaybackCamera",
+}
+
+
+def camera_class(backend: str) -> type[Camera]:
+    """The Camera subclass of a backend name, importing its module only now.
+
+    An unknown name raises ValueError listing the choices.
+    """
+    try:
+        target = CAMERA_BACKENDS[backend]
+    except (KeyError, TypeError):
+        choices = ", ".join(sorted(CAMERA_BACKENDS))
+        raise ValueError(f"unknown camera backend {backend!r}; choose one of: {choices}") from None
+    module_name, class_name = target.split(":")
+    cls = getattr(importlib.import_module(module_name), class_name)
+    if not (isinstance(cls, type) and issubclass(cls, Camera)):
+        raise TypeError(f"camera backend {backend!r} names {target}, which is not a Camera")
+    return cls
+
+
+def make_camera(backend: str, camera_id: str, **options: Any) -> Camera:
+    """Construct (without opening) a camera of ``backend`` with the backend's own options."""
+    return camera_class(backend)(camera_id, **options)

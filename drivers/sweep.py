@@ -1,0 +1,138 @@
+"""The scanning rig in motion: one sweep is the ambient frame, then each laser in turn.
+
+For every step of a sweep the rig sets the lasers (all off for the ambient frame, else exactly
+one on), tells the cameras when the light changed so they drop stale frames, lets the light
+settle, grabs every camera back to back, retrieves the images and switches the laser off
+again before anything is written: a laser is on only while frames are being taken.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from dataclasses import dataclass
+
+from drivers.camera import Camera, Frame
+from drivers.laser_board import LaserBoard
+from drivers.poses import Pose, PoseSource
+from drivers.session_format import AMBIENT_LASER
+from drivers.session_writer import SessionWriter
+
+
+@dataclass(frozen=True)
+class SweepFrame:
+    """One captured image with the laser that was on (-1: none) and T_world_flange (mm, xyzw)."""
+
+    frame: Frame
+    sweep: int
+    laser: int
+    pose: Pose
+
+
+class ScanRig:
+    """Cameras, a laser board and a pose source, run together as sweeps.
+
+    ``lasers`` are the board's laser ids in the order a sweep switches them; ``settle_s`` is
+    the wait after a switch before grabbing (s), for the diode and the camera's current
+    exposure; ``interval_s`` the least time between the starts of two sweeps (s). The cameras,
+    board and pose source are opened and closed by the caller.
+    """
+
+    def __init__(
+        self,
+        cameras: Sequence[Camera],
+        board: LaserBoard,
+        poses: PoseSource,
+        *,
+        lasers: Sequence[int],
+        settle_s: float = 0.03,
+        interval_s: float = 0.0,
+    ) -> None:
+        if not cameras:
+            raise ValueError("ScanRig: at least one camera is needed")
+        ids = [camera.id for camera in cameras]
+        if len(set(ids)) != len(ids):
+            raise ValueError(f"ScanRig: camera ids must be distinct, got {ids}")
+        unknown = [laser for laser in lasers if laser not in board.lasers]
+        if unknown:
+            raise ValueError(f"ScanRig: lasers {unknown} are not on the board {board.lasers}")
+        if settle_s < 0 or interval_s < 0:
+            raise ValueError("ScanRig: settle_s and interval_s are times (s) >= 0")
+        self.cameras = tuple(cameras)
+        self.board = board
+        self.poses = poses
+        self.steps = (AMBIENT_LASER, *lasers)
+        self.settle_s = settle_s
+        self.interval_s = interval_s
+
+    def capture(
+        self, sweep: int, laser: int, cameras: Iterable[Camera] | None = None
+    ) -> list[SweepFrame]:
+        """Take one frame per camera with ``laser`` on (-1: all off); the laser is off after.
+
+        Returns SweepFrames in camera order. Any failure switches the lasers off before it
+        propagates.
+        """
+        chosen = self.cameras if cameras is None else tuple(cameras)
+        try:
+            self.board.set_laser(laser)
+            switched_ns = time.monotonic_ns()
+            for camera in self.cameras:
+                camera.lighting_changed(laser, switched_ns)
+            if self.settle_s:
+                time.sleep(self.settle_s)
+            # Grab every camera before decoding any, so their exposures are as close as can be.
+            for camera in chosen:
+                camera.grab()
+            frames = [camera.retrieve() for camera in chosen]
+        finally:
+            if laser != AMBIENT_LASER:
+                self.board.all_off()
+        return [SweepFrame(frame, sweep, laser, self.poses.pose_at(frame.t_ns)) for frame in frames]
+
+    def sweep(
+        self, sweep: int, done: frozenset[tuple[int, str, int]] = frozenset()
+    ) -> Iterator[SweepFrame]:
+        """The frames of sweep number ``sweep``, step by step, except those already ``done``.
+
+        ``done`` holds (sweep, camera, laser) of frames already recorded. A generator: each
+        step is captured when the previous step's frames have been consumed, so a caller that
+        writes them does so with the lasers off.
+        """
+        for laser in self.steps:
+            missing = [c for c in self.cameras if (sweep, c.id, laser) not in done]
+            if missing:
+                yield from self.capture(sweep, laser, missing)
+
+    def record(
+        self,
+        writer: SessionWriter,
+        sweeps: int,
+        progress: Callable[[int, int], None] | None = None,
+    ) -> int:
+        """Record sweeps 0 … ``sweeps``-1 into ``writer``, skipping frames it already holds.
+
+        Returns the number of frames written now; ``progress(done, total)`` is called after
+        every sweep, skipped ones included.
+        """
+        written = 0
+        done = writer.recorded
+        next_start = time.monotonic()
+        for sweep in range(sweeps):
+            if not all((sweep, c.id, laser) in done for c in self.cameras for laser in self.steps):
+                time.sleep(max(0.0, next_start - time.monotonic()))
+                next_start = time.monotonic() + self.interval_s
+                for taken in self.sweep(sweep, done):
+                    writer.write_frame(
+                        taken.frame.image,
+                        sweep=sweep,
+                        camera=taken.frame.camera,
+                        laser=taken.laser,
+                        t_ns=taken.frame.t_ns,
+                        exposure_us=taken.frame.exposure_us,
+                        pose=taken.pose,
+                    )
+                    written += 1
+            if progress is not None:
+                progress(sweep + 1, sweeps)
+        return written

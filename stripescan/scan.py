@@ -1,0 +1,174 @@
+"""The on-robot scanning session: open the rig's devices, record sweeps, keep the lasers safe.
+
+Order of things: every camera is opened and configured and the laser board handshakes and
+arms before the session folder is created, so a rig that cannot start leaves nothing behind.
+Frames are written as each sweep step's laser goes off. Leaving by any exception, Ctrl-C or
+SIGTERM (turned into :class:`Terminated` by the command) switches the lasers off, closes the
+session as "aborted" with every frame written so far intact, and closes the devices; if the
+host dies outright, the board's watchdog switches the lasers off.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from contextlib import ExitStack
+from dataclasses import dataclass
+from pathlib import Path
+
+from calibration.rig import save_rig
+from drivers.camera import Camera, make_camera
+from drivers.laser_board import SerialLaserBoard
+from drivers.session import CameraSpec, SessionReader, SessionWriter
+from drivers.session_format import format_error
+from drivers.sweep import ScanRig
+from stripescan import __version__
+from stripescan.rig_config import CameraConfig, RigConfig
+
+
+class Terminated(BaseException):
+    """SIGTERM arrived: like KeyboardInterrupt, it unwinds through every cleanup and is not an
+    error that a broad ``except Exception`` may swallow."""
+
+
+@dataclass(frozen=True)
+class ScanSummary:
+    """What one run of :func:`scan` did."""
+
+    path: Path
+    sweeps: int
+    frames_written: int
+    frames_total: int
+    resumed: bool
+    seconds: float
+
+
+def scan(
+    config: RigConfig,
+    out: str | Path,
+    *,
+    sweeps: int | None = None,
+    resume: bool = False,
+    board_port: str | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> ScanSummary:
+    """Record ``sweeps`` sweeps (default: the rig file's count, or all of a playback recording)
+    into a new session at ``out``, or with ``resume`` complete a session that was cut off.
+
+    ``board_port`` overrides the rig file's board port (a device path or pyserial URL).
+    """
+    out = Path(out)
+    count = _sweep_count(config, sweeps)
+    port = board_port or config.board.port
+    if port is None:
+        raise ValueError(f"{config.path}: field 'board.port': no port in the rig file; give one")
+    already = _resumable(config, out) if resume else {}
+    start = time.monotonic()
+    with ExitStack() as stack:
+        cameras = [stack.enter_context(_camera(camera, already)) for camera in config.cameras]
+        specs = [
+            _configure(camera, wanted)
+            for camera, wanted in zip(cameras, config.cameras, strict=True)
+        ]
+        board = stack.enter_context(
+            SerialLaserBoard(
+                port, dialect=config.board.dialect, lasers=config.lasers, **config.board.options
+            )
+        )
+        poses = config.poses.open()
+        if resume:
+            writer = stack.enter_context(SessionWriter.resume(out))
+        else:
+            writer = stack.enter_context(_new_session(config, out, specs))
+            save_rig(config.calibration, writer.calibration_dir / "rig.yaml")
+        board.arm()
+        rig = ScanRig(
+            cameras,
+            board,
+            poses,
+            lasers=config.lasers,
+            settle_s=config.settle_s,
+            interval_s=config.interval_s,
+        )
+        written = rig.record(writer, count, progress)
+        board.disarm()
+    return ScanSummary(
+        path=out,
+        sweeps=count,
+        frames_written=written,
+        frames_total=sum(already.values()) + written,
+        resumed=resume,
+        seconds=time.monotonic() - start,
+    )
+
+
+def _sweep_count(config: RigConfig, sweeps: int | None) -> int:
+    if sweeps is not None:
+        if sweeps < 1:
+            raise ValueError(f"--sweeps: expected a whole number >= 1, got {sweeps}")
+        return sweeps
+    if config.sweeps is not None:
+        return config.sweeps
+    recordings = [c.options["session"] for c in config.cameras if c.backend == "playback"]
+    if recordings and len(recordings) == len(config.cameras):
+        return min(len(SessionReader(path).sweeps()) for path in recordings)
+    raise ValueError(
+        f"{config.path}: field 'sweep.count': expected how many sweeps to record "
+        "(or give --sweeps), got nothing"
+    )
+
+
+def _resumable(config: RigConfig, out: Path) -> dict[str, int]:
+    """Frames per camera already in the cut-off session at ``out``, once it matches the rig."""
+    session = SessionReader(out)
+    where = out / "session.yaml"
+    if session.rig_name != config.name:
+        raise format_error(where, "rig.name", repr(config.name), repr(session.rig_name))
+    if tuple(c.id for c in session.cameras) != tuple(c.id for c in config.cameras):
+        found = [c.id for c in session.cameras]
+        raise format_error(where, "cameras", f"{[c.id for c in config.cameras]}", repr(found))
+    if session.lasers != config.lasers:
+        raise format_error(where, "lasers", repr(list(config.lasers)), repr(list(session.lasers)))
+    counts = dict.fromkeys((c.id for c in session.cameras), 0)
+    for frame in session.frames:
+        counts[frame.camera] += 1
+    return counts
+
+
+def _camera(camera: CameraConfig, already: dict[str, int]) -> Camera:
+    options = dict(camera.options)
+    if camera.backend == "playback":
+        # A resumed recording continues where this camera's frames stopped.
+        options["start_frame"] = already.get(camera.id, 0)
+    return make_camera(camera.backend, camera.id, **options)
+
+
+def _configure(camera: Camera, wanted: CameraConfig) -> CameraSpec:
+    settings = camera.configure(
+        width=wanted.width,
+        height=wanted.height,
+        pixel_format=wanted.pixel_format,
+        exposure_us=wanted.exposure_us,
+    )
+    return CameraSpec(
+        id=camera.id,
+        width=settings.width,
+        height=settings.height,
+        pixel_format=settings.pixel_format,
+        exposure_us=settings.exposure_us,
+    )
+
+
+def _new_session(config: RigConfig, out: Path, specs: list[CameraSpec]) -> SessionWriter:
+    return SessionWriter(
+        out,
+        rig_name=config.name,
+        cameras=specs,
+        lasers=config.lasers,
+        software_version=__version__,
+        metadata={
+            "rig_file": str(config.path),
+            "board_dialect": config.board.dialect,
+            "camera_backends": {c.id: c.backend for c in config.cameras},
+        },
+    )

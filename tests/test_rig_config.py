@@ -1,0 +1,93 @@
+"""The scanning rig file: the bundled ones load, and every mistake names the file and field."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import yaml
+
+from calibration.errors import CalibrationFileError
+from stripescan.rig_config import load_rig_config
+from tests.conftest import ROOT
+
+RIGS = ROOT / "fixtures" / "rigs"
+
+
+def test_bundled_rig_files_load():
+    playback = load_rig_config(RIGS / "fig10-playback.yaml")
+    assert [c.backend for c in playback.cameras] == ["playback", "playback"]
+    assert playback.board.port is None and playback.poses.source == "session"
+    bench = load_rig_config(RIGS / "bench-v4l2.yaml")
+    assert bench.cameras[0].options["device"].startswith("/dev/v4l/by-path/")
+    assert bench.board.dialect == "horus" and bench.sweeps == 20
+    assert bench.settle_s == pytest.approx(0.04)
+
+
+def _variant(tmp_path: Path, edit) -> Path:
+    """A copy of the playback rig file in tmp_path with ``edit(data)`` applied."""
+    data = yaml.safe_load((RIGS / "fig10-playback.yaml").read_text())
+    data["calibration"] = str(ROOT / "fixtures/sessions/fig10/calibration/rig.yaml")
+    for camera in data["cameras"]:
+        camera["session"] = str(ROOT / "fixtures/sessions/fig10")
+    data["poses"]["session"] = str(ROOT / "fixtures/sessions/fig10")
+    edit(data)
+    path = tmp_path / "rig.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def _set(path: str, value):
+    def edit(data):
+        *parents, last = path.split(".")
+        node = data
+        for key in parents:
+            node = node[int(key)] if key.isdigit() else node[key]
+        if value is None:
+            del node[last]
+        else:
+            node[last] = value
+
+    return edit
+
+
+@pytest.mark.parametrize(
+    ("edit", "message"),
+    [
+        (_set("format_version", 2), "field 'format_version': expected 1"),
+        (_set("cameras.0.backend", "gige"), "field 'cameras[0].backend': expected one of"),
+        (_set("cameras.0.session", None), "field 'cameras[0].session': expected a value"),
+        (_set("cameras.0.device", "/dev/video0"), "field 'cameras[0].device': expected a key"),
+        (_set("cameras.1.id", "cam0"), "field 'cameras[1].id': expected a camera id used once"),
+        (_set("cameras.0.pixel_format", "MJPG"), "field 'cameras[0].pixel_format'"),
+        (_set("cameras.0.width", -640), "field 'cameras[0].width': expected a positive"),
+        (_set("lasers", [0, 3]), "field 'lasers': expected laser ids calibrated"),
+        (_set("board.dialect", "grbl"), "field 'board.dialect': expected one of"),
+        (_set("board.retries", "three"), "field 'board.retries'"),
+        (_set("poses.source", "gps"), "field 'poses.source': expected one of"),
+        (_set("poses.file", "p.csv"), "field 'poses.file': expected a key of a session"),
+        (_set("sweep.count", 0), "field 'sweep.count': expected a whole number"),
+        (_set("sweeps", 3), "field 'sweeps'"),
+    ],
+)
+def test_mistakes_name_the_file_and_field(tmp_path, edit, message):
+    path = _variant(tmp_path, edit)
+    with pytest.raises(CalibrationFileError) as error:
+        load_rig_config(path)
+    assert str(error.value).startswith(str(path)), str(error.value)
+    assert message in str(error.value)
+
+
+def test_cameras_must_be_those_of_the_calibration(tmp_path):
+    def rename(data):
+        data["cameras"][1]["id"] = "left"
+
+    with pytest.raises(CalibrationFileError, match=r"field 'cameras': expected the cameras of"):
+        load_rig_config(_variant(tmp_path, rename))
+
+
+def test_fixed_pose_is_read_as_position_and_quaternion(tmp_path):
+    pose = {"position_mm": [1, 2, 3], "rotation_deg": [180, 0, 0]}
+    config = load_rig_config(_variant(tmp_path, _set("poses", {"source": "fixed", "pose": pose})))
+    assert config.poses.pose == pytest.approx((1, 2, 3, 1, 0, 0, 0), abs=1e-12)
+    assert config.poses.open().pose_at(123) == config.poses.pose

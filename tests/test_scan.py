@@ -1,0 +1,241 @@
+"""The scanning session end to end: playback cameras, the emulated board on a real pty, the
+session format — re-recording the bundled session, and the lasers off on every way out."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+from drivers.board_emulator import BoardEmulator
+from drivers.laser_board import SerialLaserBoard
+from drivers.session import SessionReader
+from stripescan.cli import main
+from tests.conftest import ROOT, SESSIONS
+
+FIXTURE = SESSIONS / "fig10"
+PLAYBACK_RIG = ROOT / "fixtures" / "rigs" / "fig10-playback.yaml"
+SWEEP_MASKS = [1, 0, 2, 0, 4, 0]  # lasers 0, 1, 2 in turn, each switched off after its frames
+
+
+def rig_file(tmp_path: Path, source: Path = FIXTURE, board: dict | None = None, **sweep) -> Path:
+    """The playback rig file with absolute paths, playing ``source``, with ``sweep`` settings
+    and ``board`` options."""
+    data = yaml.safe_load(PLAYBACK_RIG.read_text())
+    data["calibration"] = str(FIXTURE / "calibration" / "rig.yaml")
+    for camera in data["cameras"]:
+        camera["session"] = str(source)
+    data["poses"]["session"] = str(source)
+    data["sweep"].update(sweep)
+    data["board"].update(board or {})
+    path = tmp_path / f"rig-{len(list(tmp_path.glob('rig-*')))}.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def partial_copy(rows: int, out: Path) -> Path:
+    """The fixture session cut after its first ``rows`` frames (a recording that stopped)."""
+    out.mkdir()
+    shutil.copy(FIXTURE / "session.yaml", out)
+    shutil.copytree(FIXTURE / "calibration", out / "calibration")
+    lines = (FIXTURE / "frames.csv").read_text().splitlines(keepends=True)[: rows + 1]
+    (out / "frames.csv").write_text("".join(lines))
+    for line in lines[1:]:
+        file = line.strip().rsplit(",", 1)[1]
+        (out / file).parent.mkdir(exist_ok=True)
+        shutil.copy(FIXTURE / file, out / file)
+    info = yaml.safe_load((out / "session.yaml").read_text())
+    info["status"], info["counts"] = "aborted", {"frames": rows}
+    (out / "session.yaml").write_text(yaml.safe_dump(info, sort_keys=False))
+    return out
+
+
+def assert_same_frames(session: Path, frames: int) -> SessionReader:
+    """``session`` holds the fixture's first ``frames`` frames: rows and image bytes."""
+    recorded, original = SessionReader(session), SessionReader(FIXTURE)
+    assert recorded.frames == original.frames[:frames]
+    for frame in recorded.frames:
+        assert (session / frame.file).read_bytes() == (FIXTURE / frame.file).read_bytes()
+    return recorded
+
+
+def command_masks(emulator: BoardEmulator) -> list[int]:
+    """The laser masks the host set, in order, with repeats of the same mask folded."""
+    masks: list[int] = []
+    for event in emulator.events():
+        if event.reason == "command" and (not masks or masks[-1] != event.mask):
+            masks.append(event.mask)
+    return masks
+
+
+def wait_until(condition, timeout_s: float, what: str) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not condition():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
+        time.sleep(0.005)
+
+
+def start_scan(rig: Path, board: str, out: Path, *extra: str) -> subprocess.Popen:
+    """``stripescan scan`` in its own process, as a user would run it."""
+    command = [sys.executable, "-m", "stripescan.cli", "scan", "--rig", str(rig)]
+    command += ["--board", board, "--out", str(out), "--quiet", *extra]
+    return subprocess.Popen(command, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+
+
+def test_replaying_the_fixture_re_records_it_byte_for_byte(tmp_path, capsys):
+    out = tmp_path / "again"
+    with BoardEmulator() as emulator:
+        status = main(["scan", "--rig", str(rig_file(tmp_path)), "--board", emulator.device,
+                       "--out", str(out), "--quiet"])  # fmt: skip
+        assert status == 0, capsys.readouterr().err
+        assert emulator.mask == 0
+        masks = command_masks(emulator)
+    recorded = assert_same_frames(out, 184)
+    assert recorded.complete and recorded.rig_name == "sim-rig"
+    assert masks == [0] * (masks[:1] == [0]) + SWEEP_MASKS * 23
+    assert "recorded 184 frames" in capsys.readouterr().out
+
+
+def test_horus_dialect_and_a_fixed_pose(tmp_path):
+    rig = yaml.safe_load(rig_file(tmp_path).read_text())
+    rig["board"] = {"dialect": "horus"}
+    pose = {"position_mm": [400.0, 250.0, 1100.0], "rotation_deg": [180.0, 0.0, 0.0]}
+    rig["poses"] = {"source": "fixed", "pose": pose}
+    (tmp_path / "horus.yaml").write_text(yaml.safe_dump(rig))
+    out = tmp_path / "s"
+    with BoardEmulator(dialect="horus") as emulator:
+        status = main(["scan", "--rig", str(tmp_path / "horus.yaml"), "--board",
+                       emulator.device, "--out", str(out), "--sweeps", "2", "--quiet"])  # fmt: skip
+        assert status == 0
+        commands = emulator.commands()
+    assert {"M71T1", "M71T2", "M71T3", "M70T1", "M70T2", "M70T3"} <= set(commands)
+    session = SessionReader(out)
+    assert len(session) == 16 and {f.pose[:3] for f in session} == {(400.0, 250.0, 1100.0)}
+
+
+def test_an_exception_mid_sweep_leaves_lasers_off_and_frames_intact(tmp_path, capsys):
+    # The recording stops after laser 0 of sweep 2: asking for a third sweep runs out of
+    # images while laser 1 is on.
+    source = partial_copy(20, tmp_path / "cut")
+    out = tmp_path / "s"
+    with BoardEmulator() as emulator:
+        status = main(["scan", "--rig", str(rig_file(tmp_path, source)), "--board",
+                       emulator.device, "--out", str(out), "--sweeps", "3", "--quiet"])  # fmt: skip
+        assert emulator.mask == 0 and command_masks(emulator)[-2:] == [2, 0]
+    assert status == 1
+    err = capsys.readouterr().err
+    assert "the lasers are off" in err and f"{out} keeps 20 frames" in err
+    session = assert_same_frames(out, 20)
+    assert session.status == "aborted"
+
+
+@pytest.mark.parametrize(("sig", "code"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_ctrl_c_and_sigterm_switch_the_laser_off_and_abort(tmp_path, sig, code):
+    out = tmp_path / "s"
+    with BoardEmulator() as emulator:
+        rig = rig_file(tmp_path, board={"max_on_ms": 5000}, settle_ms=400)
+        scan = start_scan(rig, emulator.device, out)
+        wait_until(lambda: emulator.mask == 0b010, 30, "laser 1 to be on")
+        scan.send_signal(sig)
+        _, err = scan.communicate(timeout=30)
+        assert scan.returncode == code, err
+        off = emulator.events()[-1]
+    assert off.mask == 0 and off.reason == "command", "the host, not the watchdog, switched off"
+    session = assert_same_frames(out, 4)
+    assert session.status == "aborted"
+    assert "the lasers are off" in err
+
+
+def test_sigkill_with_a_laser_on_is_caught_by_the_watchdog_and_the_scan_resumes(tmp_path):
+    out = tmp_path / "s"
+    watchdog_ms = 300  # the host sets the board's period from the rig file
+    rig = rig_file(tmp_path, board={"watchdog_ms": watchdog_ms, "max_on_ms": 5000}, settle_ms=400)
+    with BoardEmulator() as emulator:
+        scan = start_scan(rig, emulator.device, out)
+        wait_until(lambda: emulator.mask == 0b100, 30, "laser 2 to be on")
+        killed = time.monotonic()
+        scan.kill()
+        scan.wait(timeout=10)
+        wait_until(lambda: emulator.mask == 0, 5, "the watchdog")
+        off = emulator.events()[-1]
+        assert off.reason == "watchdog"
+        # The watchdog counts from the last command, which came before the kill.
+        assert off.t_s - killed < watchdog_ms / 1000 + 0.15
+
+        session = SessionReader(out)
+        assert session.status == "recording" and len(session) == 6
+
+        resumed = start_scan(rig_file(tmp_path), emulator.device, out, "--resume")
+        _, err = resumed.communicate(timeout=60)
+        assert resumed.returncode == 0, err
+    final = assert_same_frames(out, 184)
+    assert final.complete and len(final.info["resumed"]) == 1
+
+
+def test_the_line_hanging_up_mid_sweep_is_a_clear_error_and_the_session_is_kept(tmp_path, capsys):
+    out = tmp_path / "s"
+    with BoardEmulator() as emulator:
+
+        def hang_up_when_laser_1_is_on() -> None:
+            wait_until(lambda: emulator.mask == 0b010, 30, "laser 1 to be on")
+            emulator.hang_up()
+
+        thread = threading.Thread(target=hang_up_when_laser_1_is_on, daemon=True)
+        thread.start()
+        status = main(["scan", "--rig", str(rig_file(tmp_path, settle_ms=200)), "--board",
+                       emulator.device, "--out", str(out), "--quiet"])  # fmt: skip
+        thread.join(timeout=5)
+        assert emulator.mask == 0 and emulator.events()[-1].reason == "hangup"
+    assert status == 1
+    err = capsys.readouterr().err
+    assert emulator.device in err and f"{out} keeps 4 frames" in err
+    assert assert_same_frames(out, 4).status == "aborted"
+
+
+def test_resume_refuses_a_session_of_another_rig(tmp_path, capsys):
+    source = partial_copy(4, tmp_path / "cut")
+    info = yaml.safe_load((source / "session.yaml").read_text())
+    info["rig"]["name"] = "other-rig"
+    (source / "session.yaml").write_text(yaml.safe_dump(info))
+    before = (source / "frames.csv").read_bytes()
+    status = main(["scan", "--rig", str(rig_file(tmp_path)), "--board", "/dev/null",
+                   "--out", str(source), "--resume"])  # fmt: skip
+    assert status == 2
+    assert "rig.name: expected 'sim-rig', found 'other-rig'" in capsys.readouterr().err
+    assert (source / "frames.csv").read_bytes() == before
+
+
+def test_emulate_board_prints_a_device_a_driver_can_use():
+    board_process = subprocess.Popen(
+        [sys.executable, "-m", "stripescan.cli", "emulate-board", "--quiet"],
+        stdout=subprocess.PIPE,
+        text=True,
+        cwd=ROOT,
+    )
+    try:
+        device = board_process.stdout.readline().strip()
+        assert os.path.exists(device), device
+        with SerialLaserBoard(device) as board:
+            board.arm()
+            assert board.set_laser(1) == 0b010
+            assert board.status().mask == 0b010
+    finally:
+        board_process.terminate()
+        board_process.wait(timeout=10)
+    assert board_process.returncode == 0
+
+
+def test_devices_says_what_it_found(capsys):
+    assert main(["devices"]) == 0
+    out = capsys.readouterr().out.lower()
+    assert "camera" in out or "v4l2" in out
+    assert "serial" in out
