@@ -16,7 +16,7 @@ from pathlib import Path
 
 from benchmarks.figures import Figure
 
-MODULES = ("benchmarks.bench_simulator",)
+MODULES = ("benchmarks.bench_simulator", "benchmarks.bench_drivers")
 
 
 def main() -> int:

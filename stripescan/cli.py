@@ -73,7 +73,9 @@ def _scan(args: argparse.Namespace) -> int:
     def terminate(signum: int, frame: object) -> None:
         raise Terminated
 
-    previous = signal.signal(signal.SIGTERM, terminate)
+    # A closed terminal (SIGHUP) must switch the lasers off as SIGTERM does, not kill outright.
+    stops = [s for s in (signal.SIGTERM, getattr(signal, "SIGHUP", None)) if s is not None]
+    previous = {s: signal.signal(s, terminate) for s in stops}
     try:
         summary = scan(
             config,
@@ -90,7 +92,8 @@ def _scan(args: argparse.Namespace) -> int:
     except (BoardError, CameraError) as exc:
         return _scan_stopped(str(exc), args.out, 1)
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        for number, handler in previous.items():
+            signal.signal(number, handler)
     verb = "resumed" if summary.resumed else "recorded"
     print(
         f"{summary.path}: {verb} {summary.frames_written} frames in {summary.seconds:.1f} s; "

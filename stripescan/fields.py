@@ -79,6 +79,13 @@ class FieldReader:
             self.fail(key, f"a number in [{low}, {high}]", value)
         return value
 
+    def format_version(self, supported: int) -> int:
+        """The file's ``format_version``, which must be ``supported``."""
+        version = self.integer("format_version")
+        if version != supported:
+            self.fail("format_version", f"{supported} (the version this software reads)", version)
+        return version
+
     def integer(self, key: str, default: Any = _REQUIRED) -> int:
         return self._check.integer(self._name(key), self._get(key, default))
 

@@ -142,9 +142,7 @@ def load_rig_config(path: str | Path) -> RigConfig:
             "poses",
         },
     )
-    version = top.integer("format_version")
-    if version != RIG_FORMAT_VERSION:
-        top.fail("format_version", f"{RIG_FORMAT_VERSION}", version)
+    top.format_version(RIG_FORMAT_VERSION)
     folder = path.parent
     calibration_path = folder / top.text("calibration")
     calibration = load_rig(calibration_path)

@@ -191,9 +191,7 @@ def load_scene(path: str | Path) -> Scene:
             "path",
         },
     )
-    version = top.integer("format_version")
-    if version != SCENE_FORMAT_VERSION:
-        top.fail("format_version", f"{SCENE_FORMAT_VERSION}", version)
+    top.format_version(SCENE_FORMAT_VERSION)
     ws = top.child("workspace", allowed={"origin_mm", "size_mm", "voxel_mm"}, default={})
     workspace = Workspace(
         origin_mm=tuple(ws.vector("origin_mm", 3, default=Workspace.origin_mm)),

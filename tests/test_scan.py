@@ -138,8 +138,10 @@ def test_an_exception_mid_sweep_leaves_lasers_off_and_frames_intact(tmp_path, ca
     assert session.status == "aborted"
 
 
-@pytest.mark.parametrize(("sig", "code"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
-def test_ctrl_c_and_sigterm_switch_the_laser_off_and_abort(tmp_path, sig, code):
+@pytest.mark.parametrize(
+    ("sig", "code"), [(signal.SIGINT, 130), (signal.SIGTERM, 143), (signal.SIGHUP, 143)]
+)
+def test_ctrl_c_sigterm_and_sighup_switch_the_laser_off_and_abort(tmp_path, sig, code):
     out = tmp_path / "s"
     with BoardEmulator() as emulator:
         rig = rig_file(tmp_path, board={"max_on_ms": 5000}, settle_ms=400)
