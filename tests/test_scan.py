@@ -88,7 +88,15 @@ def start_scan(rig: Path, board: str, out: Path, *extra: str) -> subprocess.Pope
     """``stripescan scan`` in its own process, as a user would run it."""
     command = [sys.executable, "-m", "stripescan.cli", "scan", "--rig", str(rig)]
     command += ["--board", board, "--out", str(out), "--quiet", *extra]
-    return subprocess.Popen(command, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    return subprocess.Popen(
+        command, stderr=subprocess.PIPE, text=True, cwd=ROOT, preexec_fn=_default_sigint
+    )
+
+
+def _default_sigint() -> None:
+    # A test run started in the background inherits SIGINT ignored, and Python then installs
+    # no KeyboardInterrupt handler; a user's terminal gives the scan the default, as here.
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def test_replaying_the_fixture_re_records_it_byte_for_byte(tmp_path, capsys):
