@@ -16,7 +16,13 @@ from pathlib import Path
 
 from benchmarks.figures import Figure
 
-MODULES = ("benchmarks.bench_simulator", "benchmarks.bench_drivers")
+MODULES = (
+    "benchmarks.bench_simulator",
+    "benchmarks.bench_drivers",
+    "benchmarks.bench_voxels",
+    "benchmarks.bench_stripes",
+    "benchmarks.bench_triangulation",
+)
 
 
 def main() -> int:

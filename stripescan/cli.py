@@ -114,6 +114,49 @@ def _scan_stopped(reason: str, out: Path, status: int) -> int:
     return status
 
 
+def _triangulate(args: argparse.Namespace) -> int:
+    from stripescan.progress import ProgressBar
+    from stripescan.triangulate import TriangulationSettings, triangulate_session
+    from triangulation.ply import write_points_ply, write_voxels_ply
+    from triangulation.stripes import StripeSettings
+    from triangulation.voxels import Lattice
+
+    targets = [args.out / "points.ply", args.out / "voxels.ply"]
+    existing = [str(path) for path in targets if path.exists()]
+    if existing and not args.force:
+        print(
+            f"stripescan triangulate: {', '.join(existing)} exist (give --force to replace)",
+            file=sys.stderr,
+        )
+        return 2
+    settings = TriangulationSettings(
+        stripes=StripeSettings(method=args.method),
+        cross_check=not args.no_cross_check,
+        lattice=Lattice(voxel_mm=args.voxel_mm),
+    )
+    result = triangulate_session(
+        args.session, settings, progress=ProgressBar("sweeps", quiet=args.quiet)
+    )
+    voxels = result.grid.voxels(min_hits=args.min_hits)
+    args.out.mkdir(parents=True, exist_ok=True)
+    points = result.points
+    write_points_ply(
+        targets[0],
+        points.points_mm,
+        {"camera": points.camera, "laser": points.laser, "sweep": points.sweep},
+    )
+    write_voxels_ply(targets[1], voxels)
+    print(
+        f"{args.session}: {result.frames} frames -> {len(points)} points, "
+        f"{len(voxels)} voxels of {settings.lattice.voxel_mm:g} mm with >= {args.min_hits} "
+        f"hits, in {result.seconds:.1f} s"
+    )
+    for cause, count in sorted(result.rejected.items()):
+        print(f"  rejected, {cause}: {count}")
+    print(f"  wrote {targets[0]} and {targets[1]}")
+    return 0
+
+
 def _devices(args: argparse.Namespace) -> int:
     from drivers.devices import describe_devices
 
@@ -214,6 +257,31 @@ def build_parser() -> argparse.ArgumentParser:
     )
     scan.add_argument("--quiet", action="store_true", help="no progress bar on stderr")
     scan.set_defaults(run=_scan)
+
+    tri = commands.add_parser(
+        "triangulate",
+        help="turn a session's stripe images into world points and voxels",
+        description="Extract the stripe of every laser frame against its sweep's ambient "
+        "frame, triangulate it on the calibrated laser plane, cross-check the two cameras, "
+        "carry the points into the world frame and voxelise them; write points.ply (with "
+        "camera, laser and sweep per point) and voxels.ply (hits per voxel) into DIR.",
+    )
+    tri.add_argument("session", type=Path, metavar="SESSION", help="the session folder")
+    tri.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
+    tri.add_argument(
+        "--method", choices=("com", "gaussian", "steger"), default="gaussian",
+        help="stripe centre method (default gaussian)",
+    )  # fmt: skip
+    tri.add_argument("--voxel-mm", type=float, default=10.0, help="voxel size, mm (default 10)")
+    tri.add_argument(
+        "--min-hits", type=int, default=1, help="points a voxel needs to count (default 1)"
+    )
+    tri.add_argument(
+        "--no-cross-check", action="store_true", help="keep points the cameras disagree on"
+    )
+    tri.add_argument("--force", action="store_true", help="replace existing PLY files")
+    tri.add_argument("--quiet", action="store_true", help="no progress bar on stderr")
+    tri.set_defaults(run=_triangulate)
 
     devices = commands.add_parser(
         "devices",

@@ -1,0 +1,197 @@
+"""A recorded session to world points and voxels: the triangulation stage of offline replay.
+
+Per sweep and camera, each laser frame has its stripe extracted against the sweep's ambient
+frame; the centres become points on that laser's plane (camera frame), then sensor frame,
+where the two cameras' points of the same laser are cross-checked; the points that survive go
+through the hand–eye transform and the frame's pose into the world frame and the voxel grid.
+Every point dropped is counted with its cause.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from calibration.rig import Rig, load_rig
+from drivers.session import FrameRecord, SessionReader
+from drivers.session_format import AMBIENT_LASER
+from triangulation.consistency import (
+    ANGLE_TOLERANCE_DEG,
+    CONTRADICTED,
+    RANGE_TOLERANCE_MM,
+    cross_check,
+)
+from triangulation.geometry import (
+    MIN_INCIDENCE_DEG,
+    PlaneInCamera,
+    stripe_points,
+    transform_points,
+)
+from triangulation.stripes import REJECT_NAMES, StripeSettings, extract_stripe
+from triangulation.voxels import Lattice, VoxelGrid
+
+
+@dataclass(frozen=True)
+class TriangulationSettings:
+    """Every parameter of the stage: stripe extraction, geometry, cross-check, voxel grid."""
+
+    stripes: StripeSettings = field(default_factory=StripeSettings)
+    min_incidence_deg: float = MIN_INCIDENCE_DEG
+    cross_check: bool = True
+    angle_tolerance_deg: float = ANGLE_TOLERANCE_DEG
+    range_tolerance_mm: float = RANGE_TOLERANCE_MM
+    lattice: Lattice = field(default_factory=Lattice)
+    bounds_mm: tuple[tuple[float, float, float], tuple[float, float, float]] | None = (
+        (0.0, 0.0, 0.0),
+        (1000.0, 1000.0, 1000.0),
+    )
+
+
+@dataclass(frozen=True, eq=False)
+class StripePoints:
+    """World points (N, 3) in mm with, per point, the camera index in the rig, the laser id,
+    the sweep, the frame's seq and the scan line (image row for vertical stripes) it came
+    from, and its centre (px) along that line."""
+
+    points_mm: np.ndarray
+    camera: np.ndarray
+    laser: np.ndarray
+    sweep: np.ndarray
+    seq: np.ndarray
+    line: np.ndarray
+    centre_px: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.points_mm)
+
+    @classmethod
+    def concatenate(cls, parts: list[StripePoints]) -> StripePoints:
+        if not parts:
+            return cls(np.empty((0, 3)), *[np.empty(0, dtype=np.int64)] * 5, np.empty(0))
+        names = ("points_mm", "camera", "laser", "sweep", "seq", "line", "centre_px")
+        return cls(*(np.concatenate([getattr(p, n) for p in parts]) for n in names))
+
+
+@dataclass(frozen=True, eq=False)
+class Triangulation:
+    """The stage's result: the kept points, the voxel grid they fill, and the counts of
+    lines and points dropped, by cause."""
+
+    points: StripePoints
+    grid: VoxelGrid
+    frames: int
+    rejected: dict[str, int]
+    confirmed: int
+    seen_once: int
+    seconds: float
+
+
+def triangulate_session(
+    session: SessionReader | str | Path,
+    settings: TriangulationSettings = TriangulationSettings(),
+    *,
+    rig: Rig | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> Triangulation:
+    """Triangulate every sweep of ``session`` with ``rig`` (default: the calibration recorded
+    in the session) into world points and voxels."""
+    started = time.perf_counter()
+    reader = session if isinstance(session, SessionReader) else SessionReader(session)
+    rig = load_rig(reader.calibration_dir / "rig.yaml") if rig is None else rig
+    grid = VoxelGrid(settings.lattice, settings.bounds_mm)
+    rejected: Counter[str] = Counter()
+    verdicts: Counter[int] = Counter()
+    kept: list[StripePoints] = []
+    sweeps = reader.sweeps()
+    frames = 0
+    for done, frames_of_sweep in enumerate(sweeps.values(), start=1):
+        parts = _sweep_points(reader, rig, frames_of_sweep, settings, rejected, verdicts)
+        frames += len(frames_of_sweep)
+        if parts:
+            points = StripePoints.concatenate(parts)
+            inside = grid.add(points.points_mm)
+            rejected["outside the voxel bounds"] += len(points) - inside
+            kept.append(points)
+        if progress is not None:
+            progress(done, len(sweeps))
+    return Triangulation(
+        points=StripePoints.concatenate(kept),
+        grid=grid,
+        frames=frames,
+        rejected=dict(rejected),
+        confirmed=verdicts[0],
+        seen_once=verdicts[1],
+        seconds=time.perf_counter() - started,
+    )
+
+
+def _sweep_points(
+    reader: SessionReader,
+    rig: Rig,
+    frames: tuple[FrameRecord, ...],
+    settings: TriangulationSettings,
+    rejected: Counter[str],
+    verdicts: Counter[int],
+) -> list[StripePoints]:
+    """The world points of one sweep, cross-checked between cameras laser by laser."""
+    ambient = {f.camera: f for f in frames if f.laser == AMBIENT_LASER}
+    planes = {plane.id: plane for plane in rig.lasers}
+    in_sensor: dict[int, list[tuple[int, FrameRecord, np.ndarray, np.ndarray, np.ndarray]]] = {}
+    for frame in frames:
+        if frame.laser == AMBIENT_LASER:
+            continue
+        k = rig.camera(frame.camera)
+        background = ambient.get(frame.camera)
+        stripe = extract_stripe(
+            reader.read_image(frame),
+            None if background is None else reader.read_image(background),
+            orientation=rig.stripe_orientation,
+            settings=settings.stripes,
+        )
+        rejected.update(Counter(REJECT_NAMES[r] for r in stripe.reason[~stripe.valid]))
+        plane = PlaneInCamera.of(planes[frame.laser], rig.T_sensor_cam[k])
+        points_cam = stripe_points(
+            stripe.pixels(), rig.cameras[k], plane, settings.min_incidence_deg
+        )
+        usable = np.isfinite(points_cam[:, 0])
+        rejected["ray grazing the laser plane"] += int(np.count_nonzero(~usable))
+        points_sensor = transform_points(rig.T_sensor_cam[k], points_cam[usable])
+        centres = stripe.centre[stripe.valid][usable]
+        entry = (k, frame, points_sensor, stripe.lines()[usable], centres)
+        in_sensor.setdefault(frame.laser, []).append(entry)
+
+    parts = []
+    for laser, seen in in_sensor.items():
+        keep = [np.ones(len(points), dtype=bool) for _, _, points, _, _ in seen]
+        if settings.cross_check and len(seen) == 2:
+            results = cross_check(
+                seen[0][2],
+                seen[1][2],
+                planes[laser],
+                angle_tolerance_deg=settings.angle_tolerance_deg,
+                range_tolerance_mm=settings.range_tolerance_mm,
+            )
+            for index, verdict in enumerate(results):
+                keep[index] = verdict != CONTRADICTED
+                verdicts.update(Counter(verdict.tolist()))
+                rejected["contradicted by the other camera"] += int(np.count_nonzero(~keep[index]))
+        for (k, frame, points, lines, centres), mask in zip(seen, keep, strict=True):
+            T_world_sensor = frame.T_world_flange @ rig.T_flange_sensor
+            n = int(np.count_nonzero(mask))
+            parts.append(
+                StripePoints(
+                    points_mm=transform_points(T_world_sensor, points[mask]),
+                    camera=np.full(n, k),
+                    laser=np.full(n, laser),
+                    sweep=np.full(n, frame.sweep),
+                    seq=np.full(n, frame.seq),
+                    line=lines[mask],
+                    centre_px=centres[mask],
+                )
+            )
+    return parts

@@ -1,0 +1,463 @@
+"""Sub-pixel stripe extraction: accuracy on synthetic stripes, against the simulator's truth and
+on real FabScanPi frames; the rejections; the noise estimate; the Stripe's coordinates.
+
+The helpers that score a method on each data set are shared with benchmarks/bench_stripes.py.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import settings as hypothesis_settings
+from hypothesis import strategies as st
+
+from drivers.session import SessionReader
+from tests.conftest import SESSIONS, SHARED_DATA
+from tests.synthetic_stripes import SyntheticStripe, render_stripe, sweep_frames
+from tests.test_simulator import read_truth
+from triangulation.stripes import (
+    METHODS,
+    REJECT_AMBIGUOUS,
+    REJECT_BAD_FIT,
+    REJECT_NAMES,
+    REJECT_NO_PEAK,
+    REJECT_OK,
+    REJECT_SATURATED,
+    Stripe,
+    StripeSettings,
+    extract_stripe,
+    noise_sigma,
+)
+
+NARROW_PX = (0.8, 1.0, 1.2)  # stripe sigmas where three pixels carry the profile
+WIDE_PX = (1.6, 2.0, 2.5, 3.0)
+AMPLITUDES_DN = (60.0, 120.0, 200.0)
+MODERATE_SNR = 40.0
+
+FABSCAN = SHARED_DATA / "fabscanpi_laserplanes"
+FABSCAN_PATTERNS = range(67, 116, 3)  # each followed by laser 0 (+1) and laser 1 (+2)
+FABSCAN_OFF_BOARD = 68  # laser 0 misses the board: only a few rows above and below it are lit
+# The FabScanPi stripes are 7-25 px wide (FWHM): the window must hold one, and Steger's
+# smoothing is widened towards their sigma.
+FABSCAN_SETTINGS = {"window_px": 20, "steger_sigma_px": 3.0}
+needs_fabscan = pytest.mark.skipif(
+    not FABSCAN.is_dir(), reason=f"real FabScanPi frames not found at {FABSCAN}"
+)
+
+
+# --- scoring helpers (also used by the benchmark) ---------------------------------------------
+
+
+def sweep_errors(
+    frames: list[tuple[float, float, SyntheticStripe]], settings: StripeSettings
+) -> tuple[np.ndarray, float]:
+    """Errors (px) of the valid centres of synthetic frames, and the fraction that is valid."""
+    errors, valid = [], 0
+    for _, _, frame in frames:
+        stripe = extract_stripe(frame.laser, frame.ambient, settings=settings)
+        errors.append(stripe.centre[stripe.valid] - frame.truth[stripe.valid])
+        valid += int(stripe.valid.sum())
+    return np.concatenate(errors), valid / sum(len(f.truth) for _, _, f in frames)
+
+
+def fixture_frames(session: SessionReader) -> list[tuple[np.ndarray, np.ndarray, dict]]:
+    """(laser, ambient, truth) for every laser frame of a simulated session."""
+    truth = read_truth(session)
+    out = []
+    for frames in session.sweeps().values():
+        ambient = {f.camera: session.read_image(f) for f in frames if f.laser == -1}
+        for f in frames:
+            if f.laser >= 0:
+                out.append((session.read_image(f), ambient[f.camera], truth.get(f.seq)))
+    return out
+
+
+def score_on_truth(stripe: Stripe, truth: dict | None) -> tuple[np.ndarray, int, int]:
+    """Against a frame's true centres: the errors (px) of the valid centres on rows with
+    exactly one true centre, the number of such rows, and the number of valid centres more
+    than 1 px from every true centre of their row (outliers)."""
+    height = len(stripe.line)
+    rows = np.zeros(0, int) if truth is None else truth["rows"]
+    cols = np.zeros(0) if truth is None else truth["cols"]
+    counts = np.bincount(rows, minlength=height)
+    # the true columns of each row side by side, inf where a row has fewer
+    order = np.argsort(rows, kind="stable")
+    rows, cols = rows[order], cols[order]
+    slot = np.arange(len(rows)) - np.searchsorted(rows, rows)
+    table = np.full((height, max(1, counts.max(initial=0))), np.inf)
+    table[rows, slot] = cols
+    distance = np.min(np.abs(table - stripe.centre[:, None]), axis=1)
+    clean = counts == 1
+    errors = stripe.centre[clean & stripe.valid] - table[clean & stripe.valid, 0]
+    return errors, int(clean.sum()), int(np.sum(stripe.valid & (distance > 1.0)))
+
+
+def fixture_scores(pairs: list, settings: StripeSettings) -> dict[str, float]:
+    """RMS and bias (px) over clean rows' centres within 1 px of the truth, the valid fraction
+    of clean rows, and the outliers (> 1 px from any true centre) over all valid centres."""
+    errors, clean, outliers, valid = [], 0, 0, 0
+    for laser, ambient, truth in pairs:
+        stripe = extract_stripe(laser, ambient, settings=settings)
+        e, n, o = score_on_truth(stripe, truth)
+        errors.append(e)
+        clean += n
+        outliers += o
+        valid += int(stripe.valid.sum())
+    e = np.concatenate(errors)
+    inliers = e[np.abs(e) <= 1.0]
+    return {
+        "rms": float(np.sqrt(np.mean(inliers**2))),
+        "bias": float(np.mean(inliers)),
+        "valid_fraction": len(e) / clean,
+        "outliers": outliers,
+        "outlier_fraction": outliers / valid,
+    }
+
+
+def fabscan_image(number: int) -> np.ndarray:
+    """FabScanPi frame ``number`` as BGR 1640 rows × 1232 columns, its stripes vertical."""
+    path = FABSCAN / "images" / f"calibration_{number:03d}.jpg"
+    image = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if image is None:
+        raise FileNotFoundError(path)
+    return cv2.flip(cv2.transpose(image), 1)
+
+
+def red_laser_difference(bgr: np.ndarray) -> np.ndarray:
+    """The stripe image of a red-laser colour frame taken without an ambient frame.
+
+    The FabScanPi's laser frames are taken in the dark (background about 1 DN), so no ambient
+    is subtracted, and the lit pattern frame cannot stand in for one. The red channel is used:
+    its centres lie closer to a smooth curve than the luma (grey) image's (median residual
+    0.35 against 0.40 px for Steger). Red minus the other channels' maximum does worse still
+    (0.60 px): it cuts out the stripe's white,
+    saturated core along with the background.
+    """
+    return np.ascontiguousarray(bgr[:, :, 2])
+
+
+def board_rows(pattern: np.ndarray) -> tuple[float, float]:
+    """The image rows (px) spanned by the 10 × 8 inner chessboard corners of a pattern frame."""
+    grey = cv2.cvtColor(pattern, cv2.COLOR_BGR2GRAY)
+    found, corners = cv2.findChessboardCorners(cv2.resize(grey, None, fx=0.5, fy=0.5), (10, 8))
+    if not found:
+        raise ValueError("no 10 × 8 chessboard in the pattern frame")
+    v = 2.0 * corners.reshape(-1, 2)[:, 1] + 0.5  # half-scale pixel centres to full scale
+    return float(v.min()), float(v.max())
+
+
+def fabscan_frames() -> list[tuple[int, np.ndarray, tuple[float, float]]]:
+    """(frame number, red stripe image, board rows) for each laser frame of the data set."""
+    out = []
+    for number in FABSCAN_PATTERNS:
+        rows = board_rows(fabscan_image(number))
+        for laser in (number + 1, number + 2):
+            out.append((laser, red_laser_difference(fabscan_image(laser)), rows))
+    return out
+
+
+def curve_residual(stripe: Stripe, rows: tuple[float, float]) -> tuple[float, float]:
+    """RMS residual (px) of the valid centres in ``rows`` to a cubic u(v), fitted, refitted
+    without the points more than 3 px off, and the fraction of points kept."""
+    v, u = stripe.pixels()[:, 1], stripe.pixels()[:, 0]
+    inside = (v >= rows[0]) & (v <= rows[1])
+    v, u = v[inside], u[inside]
+    keep = np.abs(u - np.polyval(np.polyfit(v, u, 3), v)) <= 3.0
+    residual = u[keep] - np.polyval(np.polyfit(v[keep], u[keep], 3), v[keep])
+    return float(np.sqrt(np.mean(residual**2))), float(keep.mean())
+
+
+# --- synthetic stripes ------------------------------------------------------------------------
+
+
+def expected_valid(method: str, height: int = 200) -> float:
+    """The valid fraction of a clean sweep frame: Steger's kernel leaves out 5 rows at each end."""
+    return 1.0 - 10 / height if method == "steger" else 1.0
+
+
+@pytest.mark.parametrize(("method", "rms"), [("com", 0.02), ("gaussian", 0.02), ("steger", 0.012)])
+def test_noiseless_stripes_are_found_to_the_quantisation(method, rms):
+    """Measured 0.013 (com), 0.016 (gaussian), 0.009 (steger) px: 8-bit rounding alone moves a
+    wide, faint stripe's three-point fit by up to 0.1 px."""
+    errors, valid = sweep_errors(
+        sweep_frames(NARROW_PX + WIDE_PX, AMPLITUDES_DN, None), StripeSettings(method=method)
+    )
+    assert valid == expected_valid(method)
+    assert np.sqrt(np.mean(errors**2)) < rms
+    assert abs(np.mean(errors)) < 0.002
+
+
+@pytest.mark.parametrize(
+    ("method", "sigmas", "bound"),
+    [
+        ("gaussian", NARROW_PX, 0.05),
+        ("gaussian", NARROW_PX + WIDE_PX, 0.06),
+        ("steger", NARROW_PX + WIDE_PX, 0.05),
+        ("com", NARROW_PX + WIDE_PX, 0.1),
+    ],
+)
+def test_moderate_noise_sweep_is_within_bound(method, sigmas, bound):
+    """Peak SNR 40 over sub-pixel offsets [0, 1), amplitudes 60-200 DN; measured 0.037
+    (gaussian, narrow), 0.056 (gaussian, all widths), 0.020 (steger), 0.055 (com) px. Three
+    samples a sigma apart read less of a wide profile than Steger's smoothing does, so the
+    gaussian is held to 0.05 px on narrow stripes (sigma <= 1.2 px) and 0.06 px over all."""
+    errors, valid = sweep_errors(
+        sweep_frames(sigmas, AMPLITUDES_DN, MODERATE_SNR, seed=7), StripeSettings(method=method)
+    )
+    assert valid == expected_valid(method)
+    assert np.sqrt(np.mean(errors**2)) < bound
+    assert abs(np.mean(errors)) < 0.01
+
+
+@pytest.mark.parametrize("slope", [0.5, 1.0, 2.0])
+def test_steger_follows_a_tilted_stripe(slope):
+    frame = render_stripe((160, 400), 60.3, 1.5, 150, slope=slope, snr=MODERATE_SNR, seed=2)
+    stripe = extract_stripe(frame.laser, frame.ambient, settings=StripeSettings(method="steger"))
+    errors = stripe.centre[stripe.valid] - frame.truth[stripe.valid]
+    radius = 5  # ceil(3 * 1.5): the kernel does not fit on the first and last five rows
+    assert np.all(stripe.reason[:radius] == REJECT_BAD_FIT)
+    assert np.all(stripe.reason[-radius:] == REJECT_BAD_FIT)
+    assert stripe.valid[radius:-radius].mean() > 0.98
+    assert np.sqrt(np.mean(errors**2)) < 0.03
+
+
+@hypothesis_settings(max_examples=25)
+@given(
+    centre=st.floats(12.0, 36.0),
+    sigma=st.floats(0.8, 3.0),
+    amplitude=st.floats(40.0, 220.0),
+    shift=st.integers(-4, 4),  # keeps the com window and Steger's kernel inside the image
+    method=st.sampled_from(METHODS),
+)
+def test_centres_move_with_the_stripe_and_follow_a_transpose(
+    centre, sigma, amplitude, shift, method
+):
+    settings = StripeSettings(method=method)
+    frame = render_stripe((24, 64), centre, sigma, amplitude, snr=30.0, seed=1)
+    stripe = extract_stripe(frame.laser, frame.ambient, settings=settings)
+    moved = extract_stripe(
+        np.roll(frame.laser, shift, axis=1),
+        np.roll(frame.ambient, shift, axis=1),
+        settings=settings,
+    )
+    assert np.array_equal(moved.valid, stripe.valid)
+    np.testing.assert_allclose(moved.centre, stripe.centre + shift, atol=1e-9)
+
+    across = extract_stripe(
+        frame.laser.T.copy(), frame.ambient.T.copy(), orientation="horizontal", settings=settings
+    )
+    assert np.array_equal(across.centre, stripe.centre, equal_nan=True)
+    assert np.array_equal(across.reason, stripe.reason)
+    np.testing.assert_array_equal(across.pixels(), stripe.pixels()[:, ::-1])
+
+
+@pytest.mark.parametrize("sigma", [1.0, 2.0, 3.0])
+def test_width_is_the_full_width_at_half_maximum(sigma):
+    frame = render_stripe((100, 64), 31.2, sigma, 180, slope=0.01)
+    stripe = extract_stripe(frame.laser, frame.ambient)
+    # the imaged profile: the Gaussian widened by the pixel's own width (variance 1/12 px²)
+    expected = 2 * np.sqrt(2 * np.log(2)) * np.sqrt(sigma**2 + 1 / 12)
+    assert np.median(stripe.width) == pytest.approx(expected, rel=0.05)
+
+
+# --- rejections -------------------------------------------------------------------------------
+
+
+def test_an_empty_frame_has_no_peak_anywhere():
+    frame = render_stripe((50, 80), 40.0, 1.2, 0.0, snr=None)
+    stripe = extract_stripe(frame.laser, frame.ambient)
+    assert np.all(stripe.reason == REJECT_NO_PEAK)
+    assert np.all(np.isnan(stripe.centre)) and not stripe.valid.any()
+    assert stripe.pixels().shape == (0, 2) and stripe.lines().shape == (0,)
+
+
+def test_the_threshold_follows_the_noise():
+    """A 12 DN stripe clears the 8 DN floor over 1 DN of noise, but not six noise sigmas when
+    the difference's noise is near 6 DN."""
+    quiet = render_stripe((80, 200), 100.0, 1.2, 12.0, snr=12.0, seed=3)
+    assert extract_stripe(quiet.laser, quiet.ambient).valid.all()
+    noisy = render_stripe((80, 200), 100.0, 1.2, 12.0, snr=2.0, seed=3)
+    assert 4.5 < noise_sigma(cv2.subtract(noisy.ambient, noisy.laser)) < 7.0
+    stripe = extract_stripe(noisy.laser, noisy.ambient)
+    assert np.mean(stripe.reason == REJECT_NO_PEAK) > 0.95
+    faint = render_stripe((80, 200), 100.0, 1.2, 6.0, snr=None)
+    assert np.all(extract_stripe(faint.laser, faint.ambient).reason == REJECT_NO_PEAK)
+
+
+def test_a_saturated_plateau_is_rejected_in_the_raw_frame():
+    # 300 DN of stripe over 100 DN of ambient: the laser frame clips at 255 over a plateau,
+    # while the difference (at most 155 DN) does not
+    frame = render_stripe((40, 80), 40.2, 1.5, 300.0, background_dn=100.0)
+    assert frame.laser.max() == 255 and (frame.laser == 255).sum(axis=1).min() >= 2
+    stripe = extract_stripe(frame.laser, frame.ambient)
+    assert np.all(stripe.reason == REJECT_SATURATED)
+    # a single clipped pixel between unclipped neighbours still has a measurable centre
+    narrow = render_stripe((40, 80), 40.0, 0.5, 300.0, background_dn=0.0)
+    assert np.all((narrow.laser == 255).sum(axis=1) == 1)
+    assert extract_stripe(narrow.laser, narrow.ambient).valid.all()
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_a_comparable_second_stripe_is_ambiguous(method):
+    settings = StripeSettings(method=method)
+    first = render_stripe((40, 120), 40.3, 1.2, 150.0)
+    for ratio, expected in ((0.8, REJECT_AMBIGUOUS), (0.3, REJECT_OK)):
+        second = render_stripe((40, 120), 80.6, 1.2, ratio * 150.0, background_dn=0.0)
+        laser = cv2.add(first.laser, second.laser)
+        stripe = extract_stripe(laser, first.ambient, settings=settings)
+        assert np.all(stripe.reason[6:-6] == expected), REJECT_NAMES[expected]
+    np.testing.assert_allclose(stripe.centre[6:-6], 40.3, atol=0.05)
+
+
+def test_a_stripe_along_the_scan_line_is_not_guessed():
+    """A horizontal stripe searched row by row: its rows are one long plateau."""
+    frame = render_stripe((64, 48), 24.3, 1.5, 150.0, snr=40.0, seed=4)
+    laser, ambient = frame.laser.T.copy(), frame.ambient.T.copy()
+    stripe = extract_stripe(laser, ambient, orientation="vertical")
+    lit = laser.astype(int).max(axis=1) - ambient.max(axis=1) > 50
+    assert lit.sum() >= 3
+    assert np.all(stripe.reason[lit] == REJECT_AMBIGUOUS)
+    assert not stripe.valid.any()
+
+
+@pytest.mark.parametrize(("method", "margin"), [("gaussian", 1), ("com", 7), ("steger", 6)])
+def test_a_peak_whose_support_leaves_the_image_is_a_bad_fit(method, margin):
+    settings = StripeSettings(method=method)
+    for column, fits in ((margin - 1.0, False), (margin + 0.2, True)):
+        frame = render_stripe((30, 40), column, 1.0, 150.0)
+        stripe = extract_stripe(frame.laser, frame.ambient, settings=settings)
+        rows = slice(6, -6)  # clear of Steger's first and last rows
+        assert np.all(stripe.valid[rows] == fits)
+        assert fits or np.all(stripe.reason[rows] == REJECT_BAD_FIT)
+
+
+# --- noise estimate ---------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("sigma", [0.5, 1.0, 2.0, 5.0])
+def test_noise_sigma_of_a_saturated_difference(sigma):
+    rng = np.random.default_rng(11)
+    signed = np.rint(rng.normal(0.0, sigma, (480, 640)))
+    signed[:, 300:330] += 200  # a wide stripe: 5 % of the pixels
+    laser_minus_ambient = np.clip(signed, 0, 255).astype(np.uint8)
+    ambient_minus_laser = np.clip(-signed, 0, 255).astype(np.uint8)
+    # the reversed difference, as the extractor reads it, has no stripe in it
+    assert noise_sigma(ambient_minus_laser) == pytest.approx(sigma, rel=0.1)
+    assert noise_sigma(laser_minus_ambient) == pytest.approx(sigma, rel=0.2)
+
+
+def test_noise_sigma_edge_cases():
+    assert noise_sigma(np.zeros((100, 100), np.uint8)) == 0.0
+    assert noise_sigma(np.full((100, 100), 255, np.uint8)) == np.inf
+    with pytest.raises(ValueError, match="uint8"):
+        noise_sigma(np.zeros((10, 10)))
+
+
+# --- the Stripe and the arguments -------------------------------------------------------------
+
+
+def test_stripe_fields_and_coordinates():
+    frame = render_stripe((30, 50), 20.4, 1.2, 120.0, slope=0.1)
+    vertical = extract_stripe(frame.laser, frame.ambient)
+    assert vertical.orientation == "vertical"
+    assert vertical.line.dtype.kind == "i" and np.array_equal(vertical.line, np.arange(30))
+    assert vertical.centre.dtype == np.float64 and vertical.reason.dtype == np.uint8
+    assert vertical.valid.dtype == bool and np.all(vertical.reason[vertical.valid] == REJECT_OK)
+    u, v = vertical.pixels().T
+    np.testing.assert_allclose(u, frame.truth[vertical.lines()], atol=0.05)
+    np.testing.assert_array_equal(v, vertical.lines())
+
+    horizontal = extract_stripe(frame.laser.T, frame.ambient.T, orientation="horizontal")
+    assert len(horizontal.line) == 30
+    u, v = horizontal.pixels().T
+    np.testing.assert_array_equal(u, horizontal.lines())
+    np.testing.assert_allclose(v, frame.truth[horizontal.lines()], atol=0.05)
+
+
+def test_without_ambient_the_laser_frame_is_the_difference():
+    frame = render_stripe((30, 50), 20.4, 1.2, 120.0, background_dn=0.0, snr=40.0)
+    given_none = extract_stripe(frame.laser, None)
+    given_zero = extract_stripe(frame.laser, np.zeros_like(frame.laser))
+    assert np.array_equal(given_none.centre, given_zero.centre, equal_nan=True)
+
+
+def test_bad_arguments_are_refused():
+    laser = np.zeros((10, 20), np.uint8)
+    with pytest.raises(ValueError, match="uint8"):
+        extract_stripe(laser.astype(np.uint16), None)
+    with pytest.raises(ValueError, match="ambient"):
+        extract_stripe(laser, np.zeros((10, 21), np.uint8))
+    with pytest.raises(ValueError, match="orientation"):
+        extract_stripe(laser, None, orientation="diagonal")
+    with pytest.raises(ValueError, match="method"):
+        StripeSettings(method="parabola")
+    with pytest.raises(ValueError, match="window_px"):
+        StripeSettings(window_px=0)
+
+
+# --- the simulator's truth --------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def fig10_frames():
+    return fixture_frames(SessionReader(SESSIONS / "fig10"))
+
+
+@pytest.mark.parametrize(
+    ("method", "rms", "valid"),
+    [("gaussian", 0.06, 0.99), ("steger", 0.075, 0.98), ("com", 0.08, 0.99)],
+)
+def test_centres_agree_with_the_simulators_truth(fig10_frames, method, rms, valid):
+    """Measured: RMS 0.053 (gaussian), 0.066 (steger), 0.073 (com) px, valid on 99.5 % of the
+    clean rows (98.4 % for Steger, whose kernel leaves out rows at the image's ends); 2 %
+    outliers, most on rows where the image shows a stripe that has no true centre."""
+    scores = fixture_scores(fig10_frames, StripeSettings(method=method))
+    assert scores["rms"] < rms
+    assert abs(scores["bias"]) < 0.005
+    assert scores["valid_fraction"] > valid
+    assert scores["outlier_fraction"] < 0.025
+
+
+# --- real FabScanPi frames --------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def fabscan():
+    return fabscan_frames()
+
+
+@needs_fabscan
+def test_a_stripe_is_found_on_every_fabscan_laser_frame(fabscan):
+    settings = StripeSettings(**FABSCAN_SETTINGS)
+    for number, image, rows in fabscan:
+        stripe = extract_stripe(image, None, settings=settings)
+        if number == FABSCAN_OFF_BOARD:
+            v = stripe.pixels()[:, 1]
+            assert stripe.valid.any() and not np.any((v >= rows[0]) & (v <= rows[1]))
+        else:
+            assert stripe.valid.mean() > 0.75, number  # measured 0.82 at least, 0.94 median
+
+
+@needs_fabscan
+@pytest.mark.parametrize(
+    ("method", "median_rms"), [("gaussian", 0.5), ("steger", 0.45), ("com", 0.6)]
+)
+def test_fabscan_centres_on_the_board_lie_on_a_smooth_curve(fabscan, method, median_rms):
+    """Per laser frame, the residual to a cubic u(v) over the board's rows; measured median
+    0.44 (gaussian), 0.35 (steger), 0.48 (com) px, worst 1.8-2.0 px. Speckle on stripes 7-25 px
+    wide sets the floor; where the stripe runs along a
+    boundary between square columns, black and white alternate under it and pull its
+    intensity centre from side to side by up to 3 px, which no intensity-based centre avoids
+    (the worst frames)."""
+    settings = StripeSettings(method=method, **FABSCAN_SETTINGS)
+    rms, kept = [], []
+    for number, image, rows in fabscan:
+        if number != FABSCAN_OFF_BOARD:
+            r, k = curve_residual(extract_stripe(image, None, settings=settings), rows)
+            rms.append(r)
+            kept.append(k)
+    assert np.median(rms) < median_rms
+    assert max(rms) < 2.3
+    assert np.median(kept) > 0.95

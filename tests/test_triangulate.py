@@ -1,0 +1,93 @@
+"""The triangulation stage on the bundled Fig. 10 session, scored against the simulator's truth."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from calibration.rig import load_rig
+from stripescan.cli import main
+from stripescan.triangulate import triangulate_session
+from stripescan.truth import match_to_truth, read_true_stripes, read_true_voxels
+from tests.conftest import SESSIONS
+from triangulation.geometry import PlaneInCamera, mm_per_px
+from triangulation.ply import read_ply_fields
+from triangulation.voxels import compare_voxels
+
+FIG10 = SESSIONS / "fig10"
+
+
+@pytest.fixture(scope="module")
+def fig10():
+    return triangulate_session(FIG10)
+
+
+@pytest.fixture(scope="module")
+def truth():
+    return read_true_stripes(FIG10 / "truth")
+
+
+def _errors(result, truth):
+    """Per matched point: 3D error (mm), centre error (px), error gain (mm/px), camera, laser."""
+    points = result.points
+    matched, index = match_to_truth(points.seq, points.line, truth)
+    rig = load_rig(FIG10 / "calibration" / "rig.yaml")
+    pixels = np.column_stack([points.centre_px, points.line])[matched]
+    camera, laser = points.camera[matched], points.laser[matched]
+    gain = np.empty(len(pixels))
+    for k, _ in enumerate(rig.cameras):
+        for plane in rig.lasers:
+            here = (camera == k) & (laser == plane.id)
+            seen = PlaneInCamera.of(plane, rig.T_sensor_cam[k])
+            gain[here] = mm_per_px(pixels[here], rig.cameras[k], seen, "vertical")
+    error_mm = np.linalg.norm(points.points_mm[matched] - truth.points_mm[index], axis=1)
+    error_px = points.centre_px[matched] - truth.col[index]
+    return error_mm, error_px, gain, camera, laser
+
+
+def test_points_are_where_the_truth_is_up_to_the_centre_error(fig10, truth):
+    """The calibration is exact here, so a point's 3D error is its centre's error times the
+    geometry's gain (mm/px, about 7 at 700 mm): any slip in the camera → sensor → flange →
+    world chain would show as millimetres on centres that are right to a tenth of a pixel.
+    Measured: median 3D error 0.11 mm; on centres within 0.3 px, RMS 0.33 mm."""
+    error_mm, error_px, gain, camera, laser = _errors(fig10, truth)
+    assert len(error_mm) > 50_000
+    good = (np.abs(error_px) <= 0.3) & np.isfinite(gain)
+    assert (
+        np.sqrt(np.mean(error_mm[good] ** 2))
+        <= 1.05 * np.sqrt(np.mean((gain * error_px)[good] ** 2)) + 0.01
+    )
+    assert np.median(error_mm) < 0.2
+    for k in (0, 1):
+        for plane in (0, 1, 2):
+            here = (camera == k) & (laser == plane)
+            assert np.median(error_mm[here]) < 0.3, (k, plane)
+
+
+def test_voxels_match_the_true_voxels(fig10):
+    """Measured IoU 0.891 (precision 0.961, recall 0.924) against the 6,126 true voxels: the
+    misses are voxels holding one to three true points, on faint or grazing stripes."""
+    score = compare_voxels(fig10.grid.voxels().ijk, read_true_voxels(FIG10 / "truth"))
+    assert score.precision > 0.95 and score.recall > 0.91 and score.iou > 0.88
+
+
+def test_the_cameras_mostly_confirm_each_other(fig10):
+    contradicted = fig10.rejected["contradicted by the other camera"]
+    assert fig10.confirmed > 10 * fig10.seen_once
+    assert contradicted < 0.03 * (fig10.confirmed + fig10.seen_once)
+
+
+def test_triangulate_command_writes_the_two_ply_files(tmp_path, capsys):
+    out = tmp_path / "tri"
+    assert main(["triangulate", str(FIG10), "--out", str(out), "--quiet"]) == 0
+    summary = capsys.readouterr().out
+    assert "184 frames" in summary and "rejected, no peak" in summary
+    points, fields = read_ply_fields(out / "points.ply")
+    assert set(fields) == {"camera", "laser", "sweep"} and len(points) > 50_000
+    assert set(np.unique(fields["laser"])) == {0, 1, 2}
+    centroids, voxel_fields = read_ply_fields(out / "voxels.ply")
+    assert voxel_fields["hits"].sum() <= len(points) and len(centroids) > 5_000
+    before = (out / "points.ply").read_bytes()
+    assert main(["triangulate", str(FIG10), "--out", str(out), "--quiet"]) == 2
+    assert "give --force" in capsys.readouterr().err
+    assert (out / "points.ply").read_bytes() == before

@@ -1,0 +1,345 @@
+"""Sub-pixel laser-stripe centres: one per scan line of an image, vectorised over the image.
+
+A vertical stripe (it runs down the image) gets one centre per image row, searched along the
+row; a horizontal one gets one per column (the image is transposed and searched the same way).
+Per line: the brightest pixel of the background-subtracted image, then a sub-pixel centre by
+the chosen method, or a rejection code. Positions are in px with the pixel-centre convention
+(pixel k's centre is k.0); intensities in DN.
+
+Methods:
+- ``com``: centre of mass of the difference in ±``window_px`` around the peak pixel.
+- ``gaussian``: the vertex of the parabola through the logarithms of three samples: the peak
+  pixel and the pixels a stripe sigma either side of it (the sigma from the line's measured
+  width, rounded, 1 px for a narrow stripe). Exact for a sampled Gaussian profile at any
+  spacing; the spacing keeps noise from swamping the fit on wide stripes.
+- ``steger``: Steger's ridge point. The gradient and Hessian of the Gaussian-smoothed difference
+  (``steger_sigma_px``) at a pixel give the ridge normal n (the Hessian's eigenvector of its most
+  negative eigenvalue) and the ridge's offset t = -(n·∇)/(nᵀHn) along it; the ridge line through
+  that point meets the scan line at u = x0 + t/n_x. It is evaluated at the peak pixel and its two
+  neighbours along the line, and the one the ridge passes closest to is kept (the ridge point
+  lies in that pixel, as in Steger's method), since the brightest raw pixel of a wide, noisy
+  stripe may be a pixel away from the smoothed maximum.
+
+Rejections, never guesses (``reason``, one uint8 code per line, in this order of precedence):
+``REJECT_NO_PEAK`` the brightest pixel does not exceed max(``threshold_sigma`` × the noise
+sigma, ``min_peak_dn``); ``REJECT_SATURATED`` the raw laser frame is at or above
+``saturation_dn`` at the peak pixel and at a neighbour along the line (a clipped plateau has no
+measurable centre); ``REJECT_AMBIGUOUS`` the line's maximum outside ±``window_px`` of the peak is
+above the threshold and at least ``ambiguity_ratio`` × the peak (a reflection or a second
+surface); ``REJECT_BAD_FIT`` the method's fit cannot be trusted: what it reads is not all inside the
+image (gaussian ± its spacing, com ±``window_px`` of the peak pixel; steger its kernel's radius,
+ceil(3 ``steger_sigma_px``), along and across the line, so also the first and last few lines),
+a flat top or a vertex outside the outer samples (gaussian), or no ridge (the Hessian has no
+negative eigenvalue) or a ridge point more than ``steger_max_offset_px`` from the peak pixel
+(steger).
+The com centre always lies inside its window, so it needs no offset limit.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+from statistics import NormalDist
+
+import cv2
+import numpy as np
+
+METHODS = ("com", "gaussian", "steger")
+ORIENTATIONS = ("vertical", "horizontal")
+
+REJECT_OK, REJECT_NO_PEAK, REJECT_SATURATED, REJECT_AMBIGUOUS, REJECT_BAD_FIT = 0, 1, 2, 3, 4
+REJECT_NAMES = ("ok", "no peak", "saturated", "ambiguous", "bad fit")
+
+# A Gaussian's full width at half maximum is its area over its peak times this.
+_FWHM_PER_AREA = 2.0 * math.sqrt(2.0 * math.log(2.0)) / math.sqrt(2.0 * math.pi)
+# ln of each DN value; 0 DN reads as 1 DN, the quantisation step, so that a neighbour that
+# rounded to zero still gives a finite (if coarse) fit rather than no fit at all.
+_LOG_DN = np.log(np.maximum(np.arange(256), 1.0))
+_THREE = np.array([-1, 0, 1])
+_NOISE_SAMPLE = 2500  # pixels read for the noise: sigma to a few per cent, in microseconds
+_STANDARD_NORMAL = NormalDist()
+
+
+@dataclass(frozen=True, eq=False)
+class Stripe:
+    """One image's stripe: per scan line (image row for vertical stripes, column for horizontal)
+    the sub-pixel centre along the line, or why there is none.
+
+    ``line`` (L,) int: the scan line index, 0..L-1, every line of the image, valid or not.
+    ``centre`` (L,) float64: position along the line (px, pixel k's centre is k.0), nan where not
+    valid. ``peak`` (L,) float64: the brightest background-subtracted pixel of the line (DN),
+    for every line. ``width`` (L,) float64: the stripe's full width at half maximum across the
+    line (px), that of the Gaussian with the window's area and the peak; nan where the line is
+    dark. ``valid`` (L,) bool. ``reason`` (L,) uint8: a ``REJECT_*`` code, ``REJECT_OK`` where
+    valid. ``orientation``: "vertical" or "horizontal".
+    """
+
+    line: np.ndarray
+    centre: np.ndarray
+    peak: np.ndarray
+    width: np.ndarray
+    valid: np.ndarray
+    reason: np.ndarray
+    orientation: str
+
+    def pixels(self) -> np.ndarray:
+        """(N, 2) float64 image coordinates (u = column, v = row; px) of the valid centres."""
+        along = self.centre[self.valid]
+        across = self.line[self.valid].astype(np.float64)
+        if self.orientation == "vertical":
+            return np.column_stack((along, across))
+        return np.column_stack((across, along))
+
+    def lines(self) -> np.ndarray:
+        """(N,) int scan line index of each valid centre, in the order of ``pixels()``."""
+        return self.line[self.valid]
+
+
+@dataclass(frozen=True)
+class StripeSettings:
+    """How stripe centres are found and when a line is rejected (px, DN)."""
+
+    method: str = "gaussian"
+    window_px: int = 7  # half-width of the com window, the width measure and the ambiguity gap
+    threshold_sigma: float = 6.0  # a peak must exceed this many noise sigmas of the difference
+    min_peak_dn: float = 8.0  # and this absolute level (DN)
+    ambiguity_ratio: float = 0.5  # a second peak outside the window at >= ratio * peak rejects
+    steger_sigma_px: float = 1.5  # Gaussian smoothing for Steger's gradient and Hessian (px)
+    steger_max_offset_px: float = 1.5  # farthest a Steger centre may lie from the peak pixel
+    saturation_dn: int = 255  # a raw laser-frame value at or above this is saturated (DN)
+
+    def __post_init__(self) -> None:
+        if self.method not in METHODS:
+            raise ValueError(f"method must be one of {METHODS}, not {self.method!r}")
+        if self.window_px < 1:
+            raise ValueError(f"window_px must be at least 1, not {self.window_px}")
+        if not self.steger_sigma_px > 0:
+            raise ValueError(f"steger_sigma_px must be positive, not {self.steger_sigma_px}")
+
+
+def extract_stripe(
+    laser: np.ndarray,
+    ambient: np.ndarray | None,
+    *,
+    orientation: str = "vertical",
+    settings: StripeSettings = StripeSettings(),  # noqa: B008 - frozen, so a safe default
+) -> Stripe:
+    """The stripe of a uint8 H×W laser frame, its ambient frame (all lasers off) subtracted
+    with saturation at zero; ``ambient=None`` takes the laser frame as the difference already.
+
+    One centre per image row for a ``"vertical"`` stripe (L = H), per column for a
+    ``"horizontal"`` one (L = W).
+    """
+    if laser.ndim != 2 or laser.dtype != np.uint8:
+        raise ValueError(f"laser frame must be uint8 H×W, not {laser.dtype} {laser.shape}")
+    if ambient is not None and (ambient.shape != laser.shape or ambient.dtype != np.uint8):
+        raise ValueError(
+            f"ambient frame must be uint8 {laser.shape}, not {ambient.dtype} {ambient.shape}"
+        )
+    if orientation == "horizontal":
+        laser = cv2.transpose(laser)
+        ambient = None if ambient is None else cv2.transpose(ambient)
+    elif orientation != "vertical":
+        raise ValueError(f"orientation must be one of {ORIENTATIONS}, not {orientation!r}")
+    return Stripe(**_scan_rows(laser, ambient, settings), orientation=orientation)
+
+
+def noise_sigma(difference: np.ndarray) -> float:
+    """Robust noise sigma (DN) of a background-subtracted uint8 image, from about 2,500 pixels
+    on a regular grid (every 11th row and column of a 640×480 image).
+
+    The background of a difference is noise about zero, clipped at zero where the subtraction
+    saturates, and a stripe only adds to it; so the positive side is read, where a stripe that
+    covers a few per cent of the pixels raises the estimate by a few per cent. With k one more
+    than the sample's upper quartile (at least 1 DN) and p the fraction of the sample at k or
+    above (at most a quarter), Gaussian noise rounded to whole DN has sigma
+    (k - 1/2) / Φ⁻¹(1 - p), the sigma before rounding. 0.0 for a noiseless background; inf when
+    the upper quartile is 255 DN, where no noise can be read.
+    """
+    if difference.ndim != 2 or difference.dtype != np.uint8:
+        raise ValueError(f"difference must be uint8 H×W, not {difference.dtype} {difference.shape}")
+    step = _noise_step(difference.size)
+    sample = difference[::step, ::step].ravel()
+    quartile = (3 * sample.size) // 4
+    k = 1 + int(np.partition(sample, quartile)[quartile])
+    if k > 255:
+        return math.inf
+    p = np.count_nonzero(sample >= k) / sample.size
+    if p == 0:
+        return 0.0
+    return (k - 0.5) / _STANDARD_NORMAL.inv_cdf(1.0 - p)
+
+
+def _noise_step(size: int) -> int:
+    """Grid step (px) that leaves about ``_NOISE_SAMPLE`` of ``size`` pixels."""
+    return max(1, math.isqrt(size // _NOISE_SAMPLE))
+
+
+def _scan_rows(laser: np.ndarray, ambient: np.ndarray | None, settings: StripeSettings) -> dict:
+    """The Stripe fields of a stripe searched along each row of the frames."""
+    height, width = laser.shape
+    half = settings.window_px
+    radius = _steger_radius(settings.steger_sigma_px) if settings.method == "steger" else 0
+    # Zero padding round the difference lets every window and patch be gathered without
+    # clipping indices; the windows are then zeroed in place to find the second peak.
+    pad = max(half, radius + 1)
+    buffer = np.zeros((height + 2 * pad, width + 2 * pad), np.uint8)
+    difference = buffer[pad : pad + height, pad : pad + width]
+    if ambient is None:
+        difference[...] = laser
+        sigma = noise_sigma(difference)
+    else:
+        cv2.subtract(laser, ambient, dst=difference)
+        step = _noise_step(laser.size)
+        # ambient - laser, saturated, holds the noise's negative side, which no stripe reaches
+        sigma = noise_sigma(cv2.subtract(ambient[::step, ::step], laser[::step, ::step]))
+    threshold = max(settings.threshold_sigma * sigma, settings.min_peak_dn)
+
+    # Whole padded rows are contiguous, which numpy's argmax wants (it copies a strided view);
+    # the zero padding is never the maximum of a row that has a stripe.
+    lines = buffer[pad : pad + height]
+    column = lines.argmax(axis=1) - pad
+    rows = np.arange(height)
+    flat = buffer.reshape(-1)
+    at_peak = (rows + pad) * buffer.shape[1] + pad + column  # flat index into buffer
+    window_index = at_peak[:, None] + np.arange(-half, half + 1)
+    window = flat.take(window_index)
+    peak = window[:, half].astype(np.float64)
+    area = cv2.reduce(window, 1, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel()
+
+    with np.errstate(divide="ignore", invalid="ignore"):
+        stripe_width = _FWHM_PER_AREA * area / peak  # nan on a dark line: 0 / 0
+        if settings.method == "gaussian":
+            spacing = _gaussian_spacing(stripe_width, half)
+            offset, fit_ok = _gaussian_offset(flat, at_peak, spacing)
+            reach = spacing
+        elif settings.method == "com":
+            offset = (window @ np.arange(-half, half + 1.0)) / area
+            fit_ok = np.ones(height, bool)
+            reach = half
+        else:
+            offset, fit_ok = _steger_offset(buffer, at_peak, settings)
+            reach = radius + 1
+            fit_ok[:radius] = fit_ok[height - radius :] = False
+    # What the method reads must lie inside the image: the zero padding is no measurement.
+    fit_ok &= (column >= reach) & (column < width - reach)
+
+    flat[window_index] = 0
+    second = lines.max(axis=1)
+    ambiguous = (second >= settings.ambiguity_ratio * peak) & (second > threshold)
+
+    reason = np.where(fit_ok, REJECT_OK, REJECT_BAD_FIT).astype(np.uint8)
+    reason[ambiguous] = REJECT_AMBIGUOUS
+    reason[_saturated(laser, column, settings.saturation_dn)] = REJECT_SATURATED
+    reason[peak <= threshold] = REJECT_NO_PEAK
+    valid = reason == REJECT_OK
+    return {
+        "line": rows,
+        "centre": np.where(valid, column + offset, np.nan),
+        "peak": peak,
+        "width": stripe_width,
+        "valid": valid,
+        "reason": reason,
+    }
+
+
+def _saturated(laser: np.ndarray, column: np.ndarray, saturation_dn: int) -> np.ndarray:
+    """Rows whose raw laser value is saturated at the peak column and a neighbour of it."""
+    height, width = laser.shape
+    raw = laser.reshape(-1)
+    # mode="clip" guards the image's ends (and a dark row's column, -pad); a neighbour off the
+    # row's end is masked out
+    at_peak = np.arange(0, height * width, width) + column
+    hot = raw.take(at_peak, mode="clip") >= saturation_dn
+    if not hot.any():  # the usual case, and the neighbours need not be read
+        return hot
+    left = (raw.take(at_peak - 1, mode="clip") >= saturation_dn) & (column > 0)
+    right = (raw.take(at_peak + 1, mode="clip") >= saturation_dn) & (column < width - 1)
+    return hot & (left | right)
+
+
+def _gaussian_spacing(width_px: np.ndarray, half: int) -> np.ndarray:
+    """Per line, the spacing (px) of the three log-parabola samples: the stripe's sigma
+    (FWHM / 2.355), rounded, from 1 to ``half``.
+
+    A Gaussian's logarithm is a parabola, so any three samples give its vertex exactly; spread
+    a sigma apart they read the profile where its slope, and so its information about the
+    centre, is greatest, and noise moves the vertex far less than with adjacent pixels on a
+    wide stripe.
+    """
+    # fmax takes 1 over nan, the width of a dark line.
+    return np.fmin(np.fmax(np.rint(width_px / 2.3548), 1.0), half).astype(np.intp)
+
+
+def _gaussian_offset(
+    flat: np.ndarray, at_peak: np.ndarray, spacing: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Offset (px) of the log-parabola vertex through the peak samples (flat indices
+    ``at_peak`` into the zero-padded difference ``flat``) and the samples ``spacing`` (L,)
+    either side of them, and whether the parabola has a maximum (none on a flat top)."""
+    three = flat.take(at_peak[:, None] + spacing[:, None] * _THREE)
+    logs = _LOG_DN.take(three)
+    curvature = logs[:, 0] - 2.0 * logs[:, 1] + logs[:, 2]
+    offset = spacing * 0.5 * (logs[:, 0] - logs[:, 2]) / curvature
+    # A vertex outside the outer samples is an extrapolation: noise, or not a Gaussian profile.
+    return offset, (curvature < 0) & (np.abs(offset) <= spacing)
+
+
+def _steger_offset(
+    buffer: np.ndarray, at_peak: np.ndarray, settings: StripeSettings
+) -> tuple[np.ndarray, np.ndarray]:
+    """Offset (px) along each row from the peak pixel to where Steger's ridge crosses the row,
+    and whether it is a ridge within ``steger_max_offset_px``."""
+    bank, radius = _steger_bank(settings.steger_sigma_px)
+    stride = buffer.shape[1]
+    patch_offsets = (
+        np.arange(-radius, radius + 1)[:, None] * stride + np.arange(-radius - 1, radius + 2)
+    ).ravel()
+    patch = buffer.reshape(-1).take(at_peak[:, None] + patch_offsets).astype(np.float32)
+    gx, gy, gxx, gxy, gyy = (patch @ bank).reshape(-1, 5, 3).transpose(1, 0, 2)
+    # Normal = the Hessian's eigenvector of its most negative eigenvalue, at right angles to
+    # the eigenvector of the other, whose direction is half the angle below.
+    theta = 0.5 * np.arctan2(2.0 * gxy, gxx - gyy)
+    nx, ny = -np.sin(theta), np.cos(theta)
+    curvature = 0.5 * (gxx + gyy) - np.hypot(0.5 * (gxx - gyy), gxy)  # = nᵀHn
+    along = -(nx * gx + ny * gy) / (curvature * nx)
+    usable = (curvature < 0) & np.isfinite(along)
+    best = np.argmin(np.where(usable, np.abs(along), np.inf), axis=1)
+    rows = np.arange(len(at_peak))
+    offset = (best - 1) + along[rows, best].astype(np.float64)
+    return offset, usable[rows, best] & (np.abs(offset) <= settings.steger_max_offset_px)
+
+
+def _steger_radius(sigma_px: float) -> int:
+    """Half-size (px) of the Steger kernels: three sigmas."""
+    return max(1, math.ceil(3.0 * sigma_px))
+
+
+@lru_cache(maxsize=8)
+def _steger_bank(sigma_px: float) -> tuple[np.ndarray, int]:
+    """Kernels that give gx, gy, gxx, gxy, gyy of the smoothed image at the peak pixel and its
+    left and right neighbours from one (2r+1) × (2r+3) patch round the peak, as a
+    ((2r+1)(2r+3), 15) float32 matrix (derivative-major), and r."""
+    radius = _steger_radius(sigma_px)
+    j = np.arange(-radius, radius + 1.0)
+    smooth = np.exp(-0.5 * (j / sigma_px) ** 2)
+    smooth /= smooth.sum()
+    m2, m4 = np.sum(j**2 * smooth), np.sum(j**4 * smooth)
+    # Scaled on the truncated, sampled Gaussian so that a ramp has slope 1 and a parabola
+    # x²/2 curvature 1: the centre offset is their ratio, so their scales must agree.
+    first = j * smooth / m2
+    second = 2.0 * (j**2 - m2) * smooth / (m4 - m2**2)
+    kernels = [  # (rows, columns) = (y, x)
+        np.outer(smooth, first),
+        np.outer(first, smooth),
+        np.outer(smooth, second),
+        np.outer(first, first),
+        np.outer(second, smooth),
+    ]
+    size = 2 * radius + 1
+    bank = np.zeros((size, size + 2, 5, 3))
+    for d, kernel in enumerate(kernels):
+        for candidate in range(3):  # the patch column where this candidate's kernel starts
+            bank[:, candidate : candidate + size, d, candidate] = kernel
+    return bank.reshape(-1, 15).astype(np.float32), radius
