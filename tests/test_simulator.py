@@ -16,24 +16,20 @@ from drivers.session import SessionReader
 from stripescan.fields import SceneFileError
 from stripescan.scene import load_scene
 from stripescan.simulator.record import STRIPES_FILE, VOXELS_FILE, simulate
+from stripescan.truth import read_true_stripes
 from tests.simulated import floor_and, short_scene
 
 
 def read_truth(session: SessionReader) -> dict[int, dict[str, np.ndarray]]:
     """True stripe centres per frame seq: rows, cols and world points (mm)."""
-    rows: dict[int, list[list[float]]] = {}
-    with gzip.open(session.truth_dir / STRIPES_FILE, "rt", newline="") as f:
-        for r in csv.DictReader(f):
-            rows.setdefault(int(r["seq"]), []).append(
-                [float(r[k]) for k in ("row", "col", "x", "y", "z")]
-            )
+    truth = read_true_stripes(session.truth_dir)
     return {
-        seq: {
-            "rows": np.array(v)[:, 0].astype(int),
-            "cols": np.array(v)[:, 1],
-            "points": np.array(v)[:, 2:],
+        int(seq): {
+            "rows": truth.row[truth.seq == seq],
+            "cols": truth.col[truth.seq == seq],
+            "points": truth.points_mm[truth.seq == seq],
         }
-        for seq, v in rows.items()
+        for seq in np.unique(truth.seq)
     }
 
 
