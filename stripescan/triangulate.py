@@ -139,17 +139,17 @@ def _sweep_points(
     verdicts: Counter[int],
 ) -> list[StripePoints]:
     """The world points of one sweep, cross-checked between cameras laser by laser."""
-    ambient = {f.camera: f for f in frames if f.laser == AMBIENT_LASER}
+    # Each camera's ambient frame serves all of its laser frames: decode it once.
+    ambient = {f.camera: reader.read_image(f) for f in frames if f.laser == AMBIENT_LASER}
     planes = {plane.id: plane for plane in rig.lasers}
     in_sensor: dict[int, list[tuple[int, FrameRecord, np.ndarray, np.ndarray, np.ndarray]]] = {}
     for frame in frames:
         if frame.laser == AMBIENT_LASER:
             continue
         k = rig.camera(frame.camera)
-        background = ambient.get(frame.camera)
         stripe = extract_stripe(
             reader.read_image(frame),
-            None if background is None else reader.read_image(background),
+            ambient.get(frame.camera),
             orientation=rig.stripe_orientation,
             settings=settings.stripes,
         )
