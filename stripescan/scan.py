@@ -1,7 +1,8 @@
 """The on-robot scanning session: open the rig's devices, record sweeps, keep the lasers safe.
 
-Order of things: every camera is opened and configured and the laser board handshakes and
-arms before the session folder is created, so a rig that cannot start leaves nothing behind.
+Order of things: every camera is opened and configured, the pose source read, and the laser
+board handshakes and arms before the session folder is created, so a rig that cannot start
+leaves nothing behind.
 Frames are written as each sweep step's laser goes off. Leaving by any exception, Ctrl-C or
 SIGTERM (turned into :class:`Terminated` by the command) switches the lasers off, closes the
 session as "aborted" with every frame written so far intact, and closes the devices; if the
@@ -76,12 +77,12 @@ def scan(
             )
         )
         poses = config.poses.open()
+        board.arm()
         if resume:
             writer = stack.enter_context(SessionWriter.resume(out))
         else:
             writer = stack.enter_context(_new_session(config, out, specs))
             save_rig(config.calibration, writer.calibration_dir / "rig.yaml")
-        board.arm()
         rig = ScanRig(
             cameras,
             board,

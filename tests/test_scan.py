@@ -249,3 +249,13 @@ def test_devices_says_what_it_found(capsys):
     out = capsys.readouterr().out.lower()
     assert "camera" in out or "v4l2" in out
     assert "serial" in out
+
+
+def test_a_rig_that_cannot_start_leaves_nothing_behind(tmp_path, capsys):
+    out = tmp_path / "s"
+    status = main(["scan", "--rig", str(rig_file(tmp_path)), "--board",
+                   str(tmp_path / "no-such-tty"), "--out", str(out), "--quiet"])  # fmt: skip
+    assert status == 1
+    err = capsys.readouterr().err
+    assert "no-such-tty" in err and "no session was recorded" in err
+    assert not out.exists()
