@@ -192,17 +192,14 @@ def test_noiseless_stripes_are_found_to_the_quantisation(method, rms):
 @pytest.mark.parametrize(
     ("method", "sigmas", "bound"),
     [
-        ("gaussian", NARROW_PX, 0.05),
-        ("gaussian", NARROW_PX + WIDE_PX, 0.06),
+        ("gaussian", NARROW_PX + WIDE_PX, 0.05),
         ("steger", NARROW_PX + WIDE_PX, 0.05),
         ("com", NARROW_PX + WIDE_PX, 0.1),
     ],
 )
 def test_moderate_noise_sweep_is_within_bound(method, sigmas, bound):
-    """Peak SNR 40 over sub-pixel offsets [0, 1), amplitudes 60-200 DN; measured 0.037
-    (gaussian, narrow), 0.056 (gaussian, all widths), 0.020 (steger), 0.055 (com) px. Three
-    samples a sigma apart read less of a wide profile than Steger's smoothing does, so the
-    gaussian is held to 0.05 px on narrow stripes (sigma <= 1.2 px) and 0.06 px over all."""
+    """Peak SNR 40 over sub-pixel offsets [0, 1), amplitudes 60-200 DN and sigmas 0.8-3 px;
+    measured 0.032 (gaussian), 0.020 (steger), 0.055 (com) px."""
     errors, valid = sweep_errors(
         sweep_frames(sigmas, AMPLITUDES_DN, MODERATE_SNR, seed=7), StripeSettings(method=method)
     )
@@ -407,10 +404,10 @@ def fig10_frames():
 
 @pytest.mark.parametrize(
     ("method", "rms", "valid"),
-    [("gaussian", 0.06, 0.99), ("steger", 0.075, 0.98), ("com", 0.08, 0.99)],
+    [("gaussian", 0.055, 0.99), ("steger", 0.075, 0.98), ("com", 0.08, 0.99)],
 )
 def test_centres_agree_with_the_simulators_truth(fig10_frames, method, rms, valid):
-    """Measured: RMS 0.053 (gaussian), 0.066 (steger), 0.073 (com) px, valid on 99.5 % of the
+    """Measured: RMS 0.051 (gaussian), 0.066 (steger), 0.073 (com) px, valid on 99.5 % of the
     clean rows (98.4 % for Steger, whose kernel leaves out rows at the image's ends); 2 %
     outliers, most on rows where the image shows a stripe that has no true centre."""
     scores = fixture_scores(fig10_frames, StripeSettings(method=method))
@@ -442,11 +439,11 @@ def test_a_stripe_is_found_on_every_fabscan_laser_frame(fabscan):
 
 @needs_fabscan
 @pytest.mark.parametrize(
-    ("method", "median_rms"), [("gaussian", 0.5), ("steger", 0.45), ("com", 0.6)]
+    ("method", "median_rms"), [("gaussian", 0.45), ("steger", 0.45), ("com", 0.6)]
 )
 def test_fabscan_centres_on_the_board_lie_on_a_smooth_curve(fabscan, method, median_rms):
     """Per laser frame, the residual to a cubic u(v) over the board's rows; measured median
-    0.44 (gaussian), 0.35 (steger), 0.48 (com) px, worst 1.8-2.0 px. Speckle on stripes 7-25 px
+    0.36 (gaussian), 0.35 (steger), 0.48 (com) px, worst 1.8-2.0 px. Speckle on stripes 7-25 px
     wide sets the floor; where the stripe runs along a
     boundary between square columns, black and white alternate under it and pull its
     intensity centre from side to side by up to 3 px, which no intensity-based centre avoids

@@ -49,7 +49,7 @@ def test_points_are_where_the_truth_is_up_to_the_centre_error(fig10, truth):
     """The calibration is exact here, so a point's 3D error is its centre's error times the
     geometry's gain (mm/px, about 7 at 700 mm): any slip in the camera → sensor → flange →
     world chain would show as millimetres on centres that are right to a tenth of a pixel.
-    Measured: median 3D error 0.11 mm; on centres within 0.3 px, RMS 0.33 mm."""
+    Measured: median 3D error 0.06-0.10 mm per camera and laser."""
     error_mm, error_px, gain, camera, laser = _errors(fig10, truth)
     assert len(error_mm) > 50_000
     good = (np.abs(error_px) <= 0.3) & np.isfinite(gain)
@@ -65,7 +65,7 @@ def test_points_are_where_the_truth_is_up_to_the_centre_error(fig10, truth):
 
 
 def test_voxels_match_the_true_voxels(fig10):
-    """Measured IoU 0.891 (precision 0.961, recall 0.924) against the 6,126 true voxels: the
+    """Measured IoU 0.893 (precision 0.962, recall 0.926) against the 6,126 true voxels: the
     misses are voxels holding one to three true points, on faint or grazing stripes."""
     score = compare_voxels(fig10.grid.voxels().ijk, read_true_voxels(FIG10 / "truth"))
     assert score.precision > 0.95 and score.recall > 0.91 and score.iou > 0.88

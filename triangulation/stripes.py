@@ -8,10 +8,11 @@ the chosen method, or a rejection code. Positions are in px with the pixel-centr
 
 Methods:
 - ``com``: centre of mass of the difference in ±``window_px`` around the peak pixel.
-- ``gaussian``: the vertex of the parabola through the logarithms of three samples: the peak
-  pixel and the pixels a stripe sigma either side of it (the sigma from the line's measured
-  width, rounded, 1 px for a narrow stripe). Exact for a sampled Gaussian profile at any
-  spacing; the spacing keeps noise from swamping the fit on wide stripes.
+- ``gaussian``: the vertex of the log-parabola (a Gaussian profile) fitted by weighted least
+  squares to the samples within one stripe width (FWHM) of the peak pixel, each weighted by
+  its intensity squared. On a narrow stripe that is the peak and its two neighbours, and the
+  fit is the classic three-point formula; on a wide one every sample of the profile's core
+  counts, which keeps noise from swamping the centre.
 - ``steger``: Steger's ridge point. The gradient and Hessian of the Gaussian-smoothed difference
   (``steger_sigma_px``) at a pixel give the ridge normal n (the Hessian's eigenvector of its most
   negative eigenvalue) and the ridge's offset t = -(n·∇)/(nᵀHn) along it; the ridge line through
@@ -27,9 +28,10 @@ sigma, ``min_peak_dn``); ``REJECT_SATURATED`` the raw laser frame is at or above
 measurable centre); ``REJECT_AMBIGUOUS`` the line's maximum outside ±``window_px`` of the peak is
 above the threshold and at least ``ambiguity_ratio`` × the peak (a reflection or a second
 surface); ``REJECT_BAD_FIT`` the method's fit cannot be trusted: what it reads is not all inside the
-image (gaussian ± its spacing, com ±``window_px`` of the peak pixel; steger its kernel's radius,
+image (gaussian ±1 px, com ±``window_px`` of the peak pixel; steger its kernel's radius,
 ceil(3 ``steger_sigma_px``), along and across the line, so also the first and last few lines),
-a flat top or a vertex outside the outer samples (gaussian), or no ridge (the Hessian has no
+no maximum, or a vertex farther from the peak pixel than 1.5 px or half the stripe's
+width (gaussian), or no ridge (the Hessian has no
 negative eigenvalue) or a ridge point more than ``steger_max_offset_px`` from the peak pixel
 (steger).
 The com centre always lies inside its window, so it needs no offset limit.
@@ -55,8 +57,7 @@ REJECT_NAMES = ("ok", "no peak", "saturated", "ambiguous", "bad fit")
 _FWHM_PER_AREA = 2.0 * math.sqrt(2.0 * math.log(2.0)) / math.sqrt(2.0 * math.pi)
 # ln of each DN value; 0 DN reads as 1 DN, the quantisation step, so that a neighbour that
 # rounded to zero still gives a finite (if coarse) fit rather than no fit at all.
-_LOG_DN = np.log(np.maximum(np.arange(256), 1.0))
-_THREE = np.array([-1, 0, 1])
+_LOG_DN32 = np.log(np.maximum(np.arange(256), 1.0)).astype(np.float32)
 _NOISE_SAMPLE = 2500  # pixels read for the noise: sigma to a few per cent, in microseconds
 _STANDARD_NORMAL = NormalDist()
 
@@ -211,9 +212,8 @@ def _scan_rows(laser: np.ndarray, ambient: np.ndarray | None, settings: StripeSe
     with np.errstate(divide="ignore", invalid="ignore"):
         stripe_width = _FWHM_PER_AREA * area / peak  # nan on a dark line: 0 / 0
         if settings.method == "gaussian":
-            spacing = _gaussian_spacing(stripe_width, half)
-            offset, fit_ok = _gaussian_offset(flat, at_peak, spacing)
-            reach = spacing
+            offset, fit_ok = _gaussian_offset(window, half, stripe_width)
+            reach = 1
         elif settings.method == "com":
             offset = (window @ np.arange(-half, half + 1.0)) / area
             fit_ok = np.ones(height, bool)
@@ -259,31 +259,39 @@ def _saturated(laser: np.ndarray, column: np.ndarray, saturation_dn: int) -> np.
     return hot & (left | right)
 
 
-def _gaussian_spacing(width_px: np.ndarray, half: int) -> np.ndarray:
-    """Per line, the spacing (px) of the three log-parabola samples: the stripe's sigma
-    (FWHM / 2.355), rounded, from 1 to ``half``.
-
-    A Gaussian's logarithm is a parabola, so any three samples give its vertex exactly; spread
-    a sigma apart they read the profile where its slope, and so its information about the
-    centre, is greatest, and noise moves the vertex far less than with adjacent pixels on a
-    wide stripe.
-    """
-    # fmax takes 1 over nan, the width of a dark line.
-    return np.fmin(np.fmax(np.rint(width_px / 2.3548), 1.0), half).astype(np.intp)
-
-
 def _gaussian_offset(
-    flat: np.ndarray, at_peak: np.ndarray, spacing: np.ndarray
+    window: np.ndarray, half: int, width_px: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Offset (px) of the log-parabola vertex through the peak samples (flat indices
-    ``at_peak`` into the zero-padded difference ``flat``) and the samples ``spacing`` (L,)
-    either side of them, and whether the parabola has a maximum (none on a flat top)."""
-    three = flat.take(at_peak[:, None] + spacing[:, None] * _THREE)
-    logs = _LOG_DN.take(three)
-    curvature = logs[:, 0] - 2.0 * logs[:, 1] + logs[:, 2]
-    offset = spacing * 0.5 * (logs[:, 0] - logs[:, 2]) / curvature
-    # A vertex outside the outer samples is an extrapolation: noise, or not a Gaussian profile.
-    return offset, (curvature < 0) & (np.abs(offset) <= spacing)
+    """Offset (px) from the window's middle of the log-parabola fitted to the (L, 2 half + 1)
+    uint8 window's samples within one stripe width (L,) px of the middle, and whether the fit
+    is trusted: a maximum, within 1.5 px or half the stripe's width of the middle.
+
+    Weighted least squares of log I = a + b x + c x² with weights I²: the logarithm's noise is
+    about sigma / I, so bright samples count most and the dim tails and background hardly at
+    all; the vertex is -b / 2c. Solved by centring on the weighted means of x and x², which
+    leaves a 2×2 system whose determinant cancels from the vertex.
+    """
+    powers = _powers(half)
+    w = window.astype(np.float32)
+    w *= w
+    # Within a full width of the peak only: noise farther out is not the profile's.
+    w *= powers[:, 2] <= np.square(np.fmax(width_px, 1.0), dtype=np.float32)[:, None]
+    s0, s1, s2, s3, s4 = (w @ powers).T
+    y0, y1, y2 = ((w * _LOG_DN32.take(window)) @ powers[:, :3]).T
+    mean1, mean2 = s1 / s0, s2 / s0
+    a11, a12, a22 = s2 - s1 * mean1, s3 - s2 * mean1, s4 - s2 * mean2
+    b1, b2 = y1 - y0 * mean1, y2 - y0 * mean2
+    curvature = a11 * b2 - a12 * b1  # c times the 2×2 determinant, which is positive
+    offset = (a12 * b2 - a22 * b1) / (2.0 * curvature)
+    reach = np.fmax(1.5, 0.5 * width_px)  # fmax: a dark line's nan width gives 1.5
+    return offset, (curvature < 0) & (np.abs(offset) <= reach)
+
+
+@lru_cache(maxsize=8)
+def _powers(half: int) -> np.ndarray:
+    """(2 half + 1, 5) float32: x⁰ … x⁴ of the window's offsets x = -half … half."""
+    x = np.arange(-half, half + 1.0)
+    return np.stack([x**k for k in range(5)], axis=1).astype(np.float32)
 
 
 def _steger_offset(
