@@ -157,6 +157,42 @@ def _triangulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _calibrate(args: argparse.Namespace) -> int:
+    from calibration.rig import load_rig
+    from calibration.targets import load_board
+    from drivers.session import SessionReader
+    from stripescan.calibrate import STEPS, CalibrationData, calibrate, write_rig
+
+    session = SessionReader(args.session)
+    board = load_board(args.board)
+    in_force_path = args.rig or (
+        args.out / "rig.yaml"
+        if (args.out / "rig.yaml").exists()
+        else session.calibration_dir / "rig.yaml"
+    )
+    in_force = load_rig(in_force_path)
+    steps = tuple(STEPS) if args.step == "all" else (args.step,)
+
+    def progress(step: str) -> None:
+        if not args.quiet:
+            print(f"calibrating: {step}", file=sys.stderr)
+
+    run = calibrate(CalibrationData.open(session, board), in_force, steps, progress=progress)
+    for camera, names in run.not_found.items():
+        if names:
+            print(f"  {camera}: board not found in {', '.join(names)}")
+    print(run.table())
+    if not run.passed:
+        print(
+            f"stripescan calibrate: a gate failed; {in_force_path} stays in force "
+            f"and nothing was written to {args.out}",
+            file=sys.stderr,
+        )
+        return 1
+    print(f"wrote {write_rig(run, args.out)} (steps: {', '.join(steps)}; from {in_force_path})")
+    return 0
+
+
 def _devices(args: argparse.Namespace) -> int:
     from drivers.devices import describe_devices
 
@@ -282,6 +318,25 @@ def build_parser() -> argparse.ArgumentParser:
     tri.add_argument("--force", action="store_true", help="replace existing PLY files")
     tri.add_argument("--quiet", action="store_true", help="no progress bar on stderr")
     tri.set_defaults(run=_triangulate)
+
+    cal = commands.add_parser(
+        "calibrate",
+        help="calibrate the rig from a recorded calibration session",
+        description="Run a calibration step (intrinsics, stereo, lasers, handeye) or all four "
+        "in order on a recorded calibration session, starting from the rig in force, and print "
+        "each quality figure with its gate. The rig is written to RIG_DIR (rig.yaml and one "
+        "camera_info per camera) only when every gate passes; otherwise exit 1.",
+    )
+    cal.add_argument("step", choices=("intrinsics", "stereo", "lasers", "handeye", "all"))
+    cal.add_argument("--session", type=Path, required=True, help="the calibration session")
+    cal.add_argument("--board", type=Path, required=True, metavar="BOARD.yaml", help="target")
+    cal.add_argument("--out", type=Path, required=True, metavar="RIG_DIR", help="rig folder")
+    cal.add_argument(
+        "--rig", type=Path, metavar="RIG.yaml",
+        help="the rig in force (default RIG_DIR/rig.yaml, else the session's calibration)",
+    )  # fmt: skip
+    cal.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    cal.set_defaults(run=_calibrate)
 
     devices = commands.add_parser(
         "devices",

@@ -1,0 +1,189 @@
+"""Intrinsic calibration of one camera from board detections (``cv2.calibrateCamera``).
+
+Pixels (px) throughout; board points in mm, which fixes the unit of the (unused) view poses
+only: K and the distortion do not depend on it.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from drivers.session import SessionReader
+
+from .camera import CameraModel
+from .targets import Detection, ViewSet
+
+#: Image file suffixes read by :func:`images_from_folder` (case-insensitive).
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
+
+#: Cells per image side for :attr:`IntrinsicsResult.coverage`.
+COVERAGE_CELLS = 10
+
+# calibrateCamera needs several views of a planar board to separate focal length from distance.
+_MIN_VIEWS = 3
+
+# Flags that give more than 8 distortion coefficients, which CameraModel has no model for.
+_UNSUPPORTED_FLAGS = cv2.CALIB_THIN_PRISM_MODEL | cv2.CALIB_TILTED_MODEL
+
+
+@dataclass(frozen=True, eq=False)
+class IntrinsicsResult:
+    """The outcome of :func:`calibrate_intrinsics`.
+
+    ``camera``: K and distortion (plumb_bob, or rational_polynomial with CALIB_RATIONAL_MODEL);
+    ``rms_px``: OpenCV's RMS reprojection error of the final calibration; ``per_view_px``: RMS per
+    view used, by name; ``dropped``: outlier views removed before the final calibration;
+    ``not_found``: views without the board; ``coverage``: fraction of a 10x10 grid of image cells
+    holding at least one corner of the views used.
+    """
+
+    camera: CameraModel
+    rms_px: float
+    per_view_px: dict[str, float]
+    dropped: tuple[str, ...]
+    not_found: tuple[str, ...]
+    coverage: float
+
+
+@dataclass(frozen=True)
+class _Fit:
+    rms_px: float
+    K: np.ndarray
+    dist: np.ndarray
+    per_view_px: np.ndarray
+
+
+def _fit(
+    detections: list[Detection],
+    image_size: tuple[int, int],
+    flags: int,
+    criteria: tuple[int, int, float] | None,
+) -> _Fit:
+    objects = [d.object_points.astype(np.float32) for d in detections]
+    pixels = [d.image_points.astype(np.float32).reshape(-1, 1, 2) for d in detections]
+    # With FIX_ASPECT_RATIO OpenCV keeps fx/fy of the initial matrix: the identity gives 1.
+    extra = {} if criteria is None else {"criteria": criteria}
+    rms, K, dist, _, _, _, _, per_view = cv2.calibrateCameraExtended(
+        objects, pixels, image_size, np.eye(3), None, flags=flags, **extra
+    )
+    return _Fit(float(rms), K, dist.reshape(-1), per_view.reshape(-1))
+
+
+def coverage(detections: list[Detection], image_size: tuple[int, int]) -> float:
+    """Fraction of a COVERAGE_CELLS x COVERAGE_CELLS grid of image cells holding a corner."""
+    width, height = image_size
+    if not detections:
+        return 0.0
+    points = np.concatenate([d.image_points for d in detections])
+    # Pixel centres span -0.5 .. W-0.5 (calibration.camera).
+    column = np.clip(((points[:, 0] + 0.5) / width * COVERAGE_CELLS).astype(int), 0, 9)
+    row = np.clip(((points[:, 1] + 0.5) / height * COVERAGE_CELLS).astype(int), 0, 9)
+    return len(set(zip(column.tolist(), row.tolist(), strict=True))) / COVERAGE_CELLS**2
+
+
+def _outliers(
+    fit: _Fit, names: list[str], outlier_factor: float, max_dropped_fraction: float
+) -> list[str]:
+    """Views whose RMS exceeds outlier_factor x the median, worst first, at most
+    floor(max_dropped_fraction x views) of them."""
+    limit = outlier_factor * float(np.median(fit.per_view_px))
+    worst_first = np.argsort(-fit.per_view_px)
+    candidates = [names[k] for k in worst_first if fit.per_view_px[k] > limit]
+    return candidates[: math.floor(max_dropped_fraction * len(names))]
+
+
+def calibrate_intrinsics(
+    views: ViewSet,
+    name: str,
+    *,
+    flags: int = 0,
+    outlier_factor: float = 2.0,
+    max_dropped_fraction: float = 0.25,
+    fix_aspect_ratio: bool = False,
+    criteria: tuple[int, int, float] | None = None,
+) -> IntrinsicsResult:
+    """Calibrate the camera called ``name`` from one camera's detections.
+
+    ``flags`` are OpenCV's CALIB_* flags (``fix_aspect_ratio`` adds CALIB_FIX_ASPECT_RATIO, with
+    fx = fy); ``criteria`` is calibrateCamera's termination, OpenCV's default when None. After
+    a first calibration, views whose per-view RMS exceeds ``outlier_factor`` x the median are
+    dropped (the worst first, at most ``max_dropped_fraction`` of the views; one round) and the
+    camera is calibrated again from the rest. ``outlier_factor=math.inf`` keeps every view.
+
+    Raises ValueError for fewer than three views, views of different image sizes, repeated
+    view names or flags that need more than 8 distortion coefficients.
+    """
+    detections = list(views.detections)
+    if len(detections) < _MIN_VIEWS:
+        raise ValueError(
+            f"{name}: expected at least {_MIN_VIEWS} views with the board, got {len(detections)}"
+            f" (not found: {', '.join(views.not_found) or 'none'})"
+        )
+    sizes = {d.image_size for d in detections}
+    if len(sizes) != 1:
+        raise ValueError(f"{name}: expected views of one image size, got {sorted(sizes)}")
+    names = [d.name for d in detections]
+    if len(set(names)) != len(names):
+        raise ValueError(f"{name}: expected distinct view names, got {names}")
+    if flags & _UNSUPPORTED_FLAGS:
+        raise ValueError("flags: thin-prism and tilted models are not supported by CameraModel")
+    if fix_aspect_ratio:
+        flags |= cv2.CALIB_FIX_ASPECT_RATIO
+    (image_size,) = sizes
+
+    fit = _fit(detections, image_size, flags, criteria)
+    dropped = _outliers(fit, names, outlier_factor, max_dropped_fraction)
+    if dropped:
+        detections = [d for d in detections if d.name not in dropped]
+        fit = _fit(detections, image_size, flags, criteria)
+
+    model = "rational_polynomial" if flags & cv2.CALIB_RATIONAL_MODEL else "plumb_bob"
+    coefficients = 8 if model == "rational_polynomial" else 5
+    camera = CameraModel(name, image_size[0], image_size[1], fit.K, fit.dist[:coefficients], model)
+    return IntrinsicsResult(
+        camera=camera,
+        rms_px=fit.rms_px,
+        per_view_px={d.name: float(e) for d, e in zip(detections, fit.per_view_px, strict=True)},
+        dropped=tuple(dropped),
+        not_found=views.not_found,
+        coverage=coverage(detections, image_size),
+    )
+
+
+def images_from_folder(folder: str | os.PathLike[str]) -> list[tuple[str, np.ndarray]]:
+    """(file name, uint8 grey image) of every png/jpg in ``folder``, sorted by name.
+
+    Raises ValueError for a file OpenCV cannot decode.
+    """
+    images = []
+    for path in sorted(Path(folder).iterdir()):
+        if path.suffix.lower() not in IMAGE_SUFFIXES or not path.is_file():
+            continue
+        image = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+        if image is None:
+            raise ValueError(f"{path}: expected an image OpenCV can decode")
+        images.append((path.name, image))
+    return images
+
+
+def images_from_session(
+    session_path: str | os.PathLike[str], camera: str
+) -> list[tuple[str, np.ndarray]]:
+    """(frame file, image) of the ambient frames (laser -1) of ``camera`` in a recorded
+    session, in recording order; the name is the frame's file inside the session
+    (``cam0/000000.png``)."""
+    session = SessionReader(session_path)
+    if camera not in (spec.id for spec in session.cameras):
+        known = ", ".join(spec.id for spec in session.cameras)
+        raise ValueError(f"{session_path}: no camera {camera!r} (cameras: {known})")
+    return [
+        (frame.file, session.read_image(frame))
+        for frame in session.frames
+        if frame.camera == camera and frame.laser == -1
+    ]

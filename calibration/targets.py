@@ -1,0 +1,298 @@
+"""Calibration targets: the board's geometry, its file, and finding it in an image.
+
+Board frame (mm): the origin is corner (or dot) id 0, x along a row of the grid (increasing
+column), y down the columns (increasing row), z = 0 on the printed face, so the grid's z axis
+points into the board, away from a camera that sees the printed face. Ids run row by row:
+``id = row * columns + column``, the order in which OpenCV's detectors report them.
+
+A chessboard or symmetric circle grid looks the same after a half turn, so a detector may report
+its corners starting from either end. :func:`detect` settles the order from the image (corner 0
+is the end nearer the image's top-left, see :func:`_canonical_order`), which makes the order
+agree across views of similar roll and across the two cameras of a rig; it cannot know which
+physical end of the board is which. That is enough for intrinsics (``calibrateCamera`` takes each
+view's pose as free) and for laser planes (only the board's plane matters); stereo checks each
+pair itself (``calibration.stereo``). ChArUco corners carry their marker ids and have no such
+ambiguity.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from .camera import CameraModel
+from .errors import FieldChecker, load_yaml
+
+BOARD_KINDS = ("chessboard", "charuco", "circles", "asymmetric_circles")
+
+#: Kinds whose grid maps onto itself under a half turn (id k <-> N-1-k).
+HALF_TURN_SYMMETRIC = ("chessboard", "circles")
+
+#: Chessboard detection methods: "sb" (findChessboardCornersSB, the default) and "subpix"
+#: (findChessboardCorners + cornerSubPix, as OpenCV's calibration sample does).
+CHESSBOARD_METHODS = ("sb", "subpix")
+
+_SB_FLAGS = cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY
+# The settings of OpenCV's calibration sample (samples/cpp/calibration.cpp): with them its
+# published result for left01..14.jpg is reproduced to 0.0003 px RMS (tests/test_intrinsics.py).
+_CLASSIC_FLAGS = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
+_SUBPIX_WINDOW = (11, 11)
+_SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 30, 0.1)
+
+
+@dataclass(frozen=True)
+class Board:
+    """A planar calibration target.
+
+    ``inner_corners`` is (columns, rows): inner corners of a chessboard, squares - 1 of a ChArUco
+    board, dots of a circle grid. ``square_mm`` is the square side (mm) or, for circle grids, the
+    dot pitch: the spacing of neighbouring dots along a column (an asymmetric grid's dots in one
+    row are 2 * square_mm apart, its rows square_mm apart and offset by square_mm, as in OpenCV's
+    calibration sample). ``marker_mm`` and ``dictionary`` (an OpenCV name such as
+    "DICT_4X4_50") are for ChArUco only.
+    """
+
+    kind: str
+    inner_corners: tuple[int, int]
+    square_mm: float
+    marker_mm: float | None = None
+    dictionary: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.kind not in BOARD_KINDS:
+            raise ValueError(f"kind: expected one of {', '.join(BOARD_KINDS)}, got {self.kind!r}")
+        corners = tuple(self.inner_corners)
+        if len(corners) != 2 or not all(
+            isinstance(n, int | np.integer) and not isinstance(n, bool) and n >= 2 for n in corners
+        ):
+            raise ValueError(
+                f"inner_corners: expected two integers >= 2, got {self.inner_corners!r}"
+            )
+        object.__setattr__(self, "inner_corners", (int(corners[0]), int(corners[1])))
+        if not (np.isfinite(self.square_mm) and self.square_mm > 0):
+            raise ValueError(f"square_mm: expected a positive length, got {self.square_mm!r}")
+        object.__setattr__(self, "square_mm", float(self.square_mm))
+        if self.kind == "charuco":
+            if self.marker_mm is None or not 0 < self.marker_mm < self.square_mm:
+                raise ValueError(
+                    f"marker_mm: expected a length between 0 and square_mm ({self.square_mm}), "
+                    f"got {self.marker_mm!r}"
+                )
+            if not (
+                isinstance(self.dictionary, str)
+                and self.dictionary.startswith("DICT_")
+                and hasattr(cv2.aruco, self.dictionary)
+            ):
+                raise ValueError(
+                    f"dictionary: expected an OpenCV ArUco dictionary name such as DICT_4X4_50, "
+                    f"got {self.dictionary!r}"
+                )
+            object.__setattr__(self, "marker_mm", float(self.marker_mm))
+        elif self.marker_mm is not None or self.dictionary is not None:
+            raise ValueError(f"marker_mm, dictionary: only for charuco boards, not {self.kind}")
+
+    @property
+    def count(self) -> int:
+        """Number of corners (or dots) N."""
+        return self.inner_corners[0] * self.inner_corners[1]
+
+    def object_points(self) -> np.ndarray:
+        """(N, 3) float64 mm in the board frame, row k being corner id k."""
+        columns, rows = self.inner_corners
+        row, column = np.divmod(np.arange(self.count), columns)
+        x = column.astype(np.float64)
+        if self.kind == "asymmetric_circles":
+            x = 2.0 * column + row % 2
+        points = np.column_stack((x, row.astype(np.float64), np.zeros(self.count)))
+        return points * self.square_mm
+
+
+def load_board(path: str | os.PathLike[str]) -> Board:
+    """Read a board file: ``kind``, ``inner_corners: [columns, rows]``, ``square_mm`` and, for
+    ChArUco, ``marker_mm`` and ``dictionary``.
+
+    Any problem raises CalibrationFileError naming the file and the field.
+    """
+    check = FieldChecker(path)
+    node = check.mapping(
+        "",
+        load_yaml(path),
+        required=("kind", "inner_corners", "square_mm"),
+        optional=("marker_mm", "dictionary"),
+    )
+    kind = check.string("kind", node["kind"])
+    if kind not in BOARD_KINDS:
+        check.fail("kind", f"one of {', '.join(BOARD_KINDS)}", got=repr(kind))
+    corners = check.sequence("inner_corners", node["inner_corners"])
+    if len(corners) != 2:
+        check.fail("inner_corners", "[columns, rows]", got=repr(corners))
+    columns, rows = (
+        check.integer(f"inner_corners[{k}]", n, minimum=2) for k, n in enumerate(corners)
+    )
+    square = check.number("square_mm", node["square_mm"])
+    if square <= 0:
+        check.fail("square_mm", "a positive length in mm", got=square)
+    marker = dictionary = None
+    if kind == "charuco":
+        for key in ("marker_mm", "dictionary"):
+            if key not in node:
+                check.fail(key, "a value for a charuco board", got="nothing")
+        marker = check.number("marker_mm", node["marker_mm"])
+        if not 0 < marker < square:
+            check.fail("marker_mm", f"a length between 0 and square_mm ({square})", got=marker)
+        dictionary = check.string("dictionary", node["dictionary"])
+        if not (dictionary.startswith("DICT_") and hasattr(cv2.aruco, dictionary)):
+            check.fail("dictionary", "an OpenCV ArUco dictionary such as DICT_4X4_50", dictionary)
+    else:
+        for key in ("marker_mm", "dictionary"):
+            if key in node:
+                check.fail(key, f"no {key} for a {kind} board", got=repr(node[key]))
+    return Board(kind, (columns, rows), square, marker, dictionary)
+
+
+@dataclass(frozen=True, eq=False)
+class Detection:
+    """A board found in one view.
+
+    ``image_points`` (M, 2) float64 px are distorted image coordinates (sub-pixel),
+    ``object_points`` (M, 3) float64 mm the same corners in the board frame, ``ids`` (M,) which
+    corners (0..N-1; all N, in order, for a chessboard or circle grid). ``image_size`` is
+    (width, height) in px.
+    """
+
+    name: str
+    image_points: np.ndarray
+    object_points: np.ndarray
+    ids: np.ndarray
+    image_size: tuple[int, int]
+
+
+def _grey(image: np.ndarray) -> np.ndarray:
+    if image.ndim == 3:
+        return cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+    if image.ndim != 2:
+        raise ValueError(f"image: expected HxW or HxWx3, got shape {image.shape}")
+    return image
+
+
+def _canonical_order(board: Board, points: np.ndarray) -> np.ndarray:
+    """``points`` (N, 2) px, reversed if needed so that corner 0 is the end of the grid nearer
+    the image's top-left: the first-to-last diagonal then points down-right (positive u + v).
+
+    Only for half-turn symmetric grids, where the detector's starting end is arbitrary.
+    """
+    if board.kind in HALF_TURN_SYMMETRIC and np.sum(points[-1] - points[0]) < 0:
+        return points[::-1].copy()
+    return points
+
+
+def _find_chessboard(
+    grey: np.ndarray, size: tuple[int, int], method: str
+) -> tuple[bool, np.ndarray | None]:
+    if method == "sb":
+        return cv2.findChessboardCornersSB(grey, size, flags=_SB_FLAGS)
+    found, corners = cv2.findChessboardCorners(grey, size, flags=_CLASSIC_FLAGS)
+    if not found:
+        return False, None
+    return True, cv2.cornerSubPix(grey, corners, _SUBPIX_WINDOW, (-1, -1), _SUBPIX_CRITERIA)
+
+
+def _find_grid(board: Board, grey: np.ndarray, method: str) -> tuple[np.ndarray, np.ndarray] | None:
+    """Image points (M, 2) and ids (M,) of a chessboard, ChArUco board or circle grid."""
+    size = board.inner_corners
+    if board.kind == "chessboard":
+        found, corners = _find_chessboard(grey, size, method)
+    elif board.kind in ("circles", "asymmetric_circles"):
+        flags = cv2.CALIB_CB_SYMMETRIC_GRID
+        if board.kind == "asymmetric_circles":
+            flags = cv2.CALIB_CB_ASYMMETRIC_GRID
+        found, corners = cv2.findCirclesGrid(grey, size, flags=flags)
+    else:
+        dictionary = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, board.dictionary))
+        charuco = cv2.aruco.CharucoBoard(
+            (size[0] + 1, size[1] + 1), board.square_mm, board.marker_mm, dictionary
+        )
+        corners, ids, _, _ = cv2.aruco.CharucoDetector(charuco).detectBoard(grey)
+        # Fewer than four corners do not fix a pose, nor help an intrinsic calibration.
+        if ids is None or len(ids) < 4:
+            return None
+        return corners.reshape(-1, 2).astype(np.float64), ids.reshape(-1).astype(np.int64)
+    if not found:
+        return None
+    points = _canonical_order(board, corners.reshape(-1, 2).astype(np.float64))
+    return points, np.arange(board.count)
+
+
+def detect(
+    board: Board, image: np.ndarray, name: str, *, chessboard_method: str = "sb"
+) -> Detection | None:
+    """Find ``board`` in a uint8 grey (or BGR) image; None when it is not found.
+
+    Chessboards: ``cv2.findChessboardCornersSB`` (NORMALIZE_IMAGE | EXHAUSTIVE | ACCURACY),
+    already sub-pixel; with ``chessboard_method="subpix"``, ``cv2.findChessboardCorners`` then
+    ``cv2.cornerSubPix`` (11x11 px window) instead. ChArUco: ``cv2.aruco.CharucoDetector`` (at
+    least four corners); circle grids: ``cv2.findCirclesGrid``.
+    """
+    if chessboard_method not in CHESSBOARD_METHODS:
+        raise ValueError(
+            f"chessboard_method: expected one of {', '.join(CHESSBOARD_METHODS)}, "
+            f"got {chessboard_method!r}"
+        )
+    grey = _grey(image)
+    found = _find_grid(board, grey, chessboard_method)
+    if found is None:
+        return None
+    points, ids = found
+    return Detection(
+        name=name,
+        image_points=points,
+        object_points=board.object_points()[ids],
+        ids=ids,
+        image_size=(grey.shape[1], grey.shape[0]),
+    )
+
+
+def board_pose(detection: Detection, camera: CameraModel) -> np.ndarray:
+    """T_cam_board (4x4, mm): maps board-frame points into the camera's optical frame.
+
+    ``solvePnP`` (IPPE for the planar board), refined by Levenberg-Marquardt on the camera's
+    K and distortion. Raises ValueError when no pose is found.
+    """
+    objects = detection.object_points.reshape(-1, 1, 3)
+    pixels = detection.image_points.reshape(-1, 1, 2)
+    ok, rvec, tvec = cv2.solvePnP(objects, pixels, camera.K, camera.dist, flags=cv2.SOLVEPNP_IPPE)
+    if not ok:
+        raise ValueError(f"{detection.name}: solvePnP found no board pose")
+    rvec, tvec = cv2.solvePnPRefineLM(objects, pixels, camera.K, camera.dist, rvec, tvec)
+    T = np.eye(4)
+    T[:3, :3] = cv2.Rodrigues(rvec)[0]
+    T[:3, 3] = tvec.reshape(3)
+    return T
+
+
+@dataclass(frozen=True)
+class ViewSet:
+    """One camera's detections over many views, and the names of views where the board was
+    not found."""
+
+    detections: tuple[Detection, ...]
+    not_found: tuple[str, ...]
+
+
+def detect_views(
+    board: Board, images: Iterable[tuple[str, np.ndarray]], *, chessboard_method: str = "sb"
+) -> ViewSet:
+    """Run :func:`detect` on each (name, image), in order."""
+    detections: list[Detection] = []
+    not_found: list[str] = []
+    for name, image in images:
+        detection = detect(board, image, name, chessboard_method=chessboard_method)
+        if detection is None:
+            not_found.append(name)
+        else:
+            detections.append(detection)
+    return ViewSet(tuple(detections), tuple(not_found))

@@ -1,0 +1,290 @@
+"""The calibration routine on a recorded calibration session: intrinsics, stereo, laser planes
+and hand–eye, each judged by a quality gate before anything is written.
+
+A calibration session holds, per sweep, each camera's ambient frame (the board in ambient light,
+the pattern frame) and one frame per laser with its stripe across the board, all at the
+flange pose of that sweep. The steps run in order, each on the results of the ones before;
+the rig in force is only replaced, as a whole, when every gate passes.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from calibration.handeye import calibrate_handeye
+from calibration.intrinsics import calibrate_intrinsics
+from calibration.laser_planes import PlaneView, calibrate_laser_plane
+from calibration.rig import Rig, save_rig
+from calibration.stereo import calibrate_stereo
+from calibration.targets import Board, ViewSet, board_pose, detect_views
+from drivers.session import FrameRecord, SessionReader
+from drivers.session_format import AMBIENT_LASER
+
+
+@dataclass(frozen=True)
+class Gate:
+    """One quality figure of a calibration and the limit it must keep (``at_most`` or not)."""
+
+    quantity: str
+    value: float
+    limit: float
+    unit: str
+    at_most: bool = True
+
+    @property
+    def passed(self) -> bool:
+        if not np.isfinite(self.value):
+            return False
+        return self.value <= self.limit if self.at_most else self.value >= self.limit
+
+    def row(self) -> str:
+        sign = "<=" if self.at_most else ">="
+        verdict = "pass" if self.passed else "FAIL"
+        value = f"{self.value:>10.4g} {self.unit:<4}"
+        return f"{self.quantity:<40} {value} {sign} {self.limit:<8g} {verdict}"
+
+
+@dataclass(frozen=True)
+class GateLimits:
+    """The default limits of the quality gates (px, mm, deg, fractions)."""
+
+    intrinsics_rms_px: float = 0.5
+    coverage: float = 0.2
+    stereo_rms_px: float = 1.0
+    epipolar_px: float = 0.5
+    laser_residual_mm: float = 0.3
+    board_spread_deg: float = 10.0
+    laser_cameras_deg: float = 0.2
+    laser_cameras_mm: float = 0.5
+    handeye_mm: float = 1.0
+    handeye_deg: float = 0.2
+
+
+@dataclass(frozen=True)
+class CalibrationRun:
+    """What :func:`calibrate_all` found: the new rig, every gate, and the views not used."""
+
+    rig: Rig
+    gates: tuple[Gate, ...]
+    not_found: dict[str, tuple[str, ...]]
+
+    @property
+    def passed(self) -> bool:
+        return all(gate.passed for gate in self.gates)
+
+    def table(self) -> str:
+        return "\n".join(gate.row() for gate in self.gates)
+
+
+def session_views(
+    session: SessionReader, board: Board
+) -> tuple[dict[str, ViewSet], dict[int, dict[str, object]]]:
+    """Board detections in each camera's ambient frames, and per sweep the frames by camera and
+    laser (``sweeps[s][camera][laser]`` → FrameRecord)."""
+    sweeps: dict[int, dict] = {}
+    for frame in session.frames:
+        sweeps.setdefault(frame.sweep, {}).setdefault(frame.camera, {})[frame.laser] = frame
+    views = {}
+    for spec in session.cameras:
+        ambient = [
+            (by_camera[spec.id][AMBIENT_LASER].file, by_camera[spec.id][AMBIENT_LASER])
+            for by_camera in sweeps.values()
+            if AMBIENT_LASER in by_camera.get(spec.id, {})
+        ]
+        # OpenCV's classic detector with an 11x11 corner refinement: findChessboardCornersSB
+        # reads the simulated boards' focal lengths 0.3 % long, this 0.03 %.
+        views[spec.id] = detect_views(
+            board,
+            ((name, session.read_image(frame)) for name, frame in ambient),
+            chessboard_method="subpix",
+        )
+    return views, sweeps
+
+
+@dataclass(frozen=True, eq=False)
+class CalibrationData:
+    """A calibration session opened for the steps: board detections per camera and the
+    frames of every sweep (``sweeps[s][camera][laser]``)."""
+
+    session: SessionReader
+    board: Board
+    views: dict[str, ViewSet]
+    sweeps: dict[int, dict]
+
+    @classmethod
+    def open(cls, session: SessionReader, board: Board) -> CalibrationData:
+        views, sweeps = session_views(session, board)
+        return cls(session, board, views, sweeps)
+
+    def pairs(self, camera0: str, camera1: str) -> dict[str, str]:
+        """The two cameras' ambient frames of the same sweep: cam0 file -> cam1 file."""
+        return {
+            by_camera[camera0][AMBIENT_LASER].file: by_camera[camera1][AMBIENT_LASER].file
+            for by_camera in self.sweeps.values()
+            if AMBIENT_LASER in by_camera.get(camera0, {})
+            and AMBIENT_LASER in by_camera.get(camera1, {})
+        }
+
+    def board_poses(self, rig: Rig) -> list[tuple[FrameRecord, int, np.ndarray]]:
+        """Per view the board was found in: its ambient frame, the camera's index in ``rig``
+        and T_cam_board (4x4, mm) through that camera's model."""
+        poses = []
+        for k, camera in enumerate(rig.cameras):
+            found = {d.name: d for d in self.views[camera.name].detections}
+            for by_camera in self.sweeps.values():
+                frame = by_camera.get(camera.name, {}).get(AMBIENT_LASER)
+                if frame is not None and frame.file in found:
+                    poses.append((frame, k, board_pose(found[frame.file], camera)))
+        return poses
+
+    def plane_views(self, rig: Rig, laser: int) -> list[PlaneView]:
+        """Every camera's frames of ``laser`` in sweeps whose ambient frame shows the board."""
+        views = []
+        for ambient, k, T_cam_board in self.board_poses(rig):
+            frame = self.sweeps[ambient.sweep][ambient.camera].get(laser)
+            if frame is None:
+                continue
+            views.append(
+                PlaneView(
+                    name=frame.file,
+                    camera_index=k,
+                    camera=rig.cameras[k],
+                    T_sensor_cam=rig.T_sensor_cam[k],
+                    T_cam_board=T_cam_board,
+                    laser_image=self.session.read_image(frame),
+                    ambient_image=self.session.read_image(ambient),
+                )
+            )
+        return views
+
+
+def intrinsics_step(data: CalibrationData, rig: Rig, limits: GateLimits) -> tuple[Rig, list]:
+    """Every camera's intrinsics from its board views. Views dropped as outliers (a corner
+    mislocated) are dropped from ``data`` for the later steps too."""
+    cameras, gates = [], []
+    for model in rig.cameras:
+        result = calibrate_intrinsics(data.views[model.name], model.name)
+        cameras.append(result.camera)
+        kept = tuple(d for d in data.views[model.name].detections if d.name not in result.dropped)
+        data.views[model.name] = replace(data.views[model.name], detections=kept)
+        gates += [
+            Gate(f"{model.name} reprojection RMS", result.rms_px, limits.intrinsics_rms_px, "px"),
+            Gate(f"{model.name} image coverage", result.coverage, limits.coverage, "", False),
+        ]
+    return replace(rig, cameras=tuple(cameras)), gates
+
+
+def stereo_step(data: CalibrationData, rig: Rig, limits: GateLimits) -> tuple[Rig, list]:
+    """cam1's pose relative to cam0, intrinsics fixed; the sensor frame keeps cam0 where it is."""
+    camera0, camera1 = rig.cameras[:2]
+    stereo = calibrate_stereo(
+        data.views[camera0.name],
+        data.views[camera1.name],
+        camera0,
+        camera1,
+        pair_names=data.pairs(camera0.name, camera1.name),
+    )
+    gates = [
+        Gate("stereo reprojection RMS", stereo.rms_px, limits.stereo_rms_px, "px"),
+        Gate("stereo epipolar error", stereo.epipolar_px, limits.epipolar_px, "px"),
+    ]
+    T_sensor_cam = (rig.T_sensor_cam[0], rig.T_sensor_cam[0] @ stereo.T_cam0_cam1)
+    return replace(rig, T_sensor_cam=T_sensor_cam), gates
+
+
+def lasers_step(data: CalibrationData, rig: Rig, limits: GateLimits) -> tuple[Rig, list]:
+    """Every laser's plane from its stripe on the board, both cameras' points together."""
+    planes = [
+        calibrate_laser_plane(
+            laser.id,
+            data.plane_views(rig, laser.id),
+            board=data.board,
+            orientation=rig.stripe_orientation,
+        )
+        for laser in rig.lasers
+    ]
+    gates = []
+    for plane in planes:
+        name = f"laser {plane.plane.id}"
+        gates += [
+            Gate(f"{name} plane residual", plane.residual_mm, limits.laser_residual_mm, "mm"),
+            Gate(
+                f"{name} board angle spread",
+                plane.board_angle_spread_deg,
+                limits.board_spread_deg,
+                "deg",
+                False,
+            ),  # fmt: skip
+            Gate(
+                f"{name} cameras disagree (angle)",
+                plane.camera_disagreement_deg or 0.0,
+                limits.laser_cameras_deg,
+                "deg",
+            ),  # fmt: skip
+            Gate(
+                f"{name} cameras disagree (offset)",
+                plane.camera_disagreement_mm or 0.0,
+                limits.laser_cameras_mm,
+                "mm",
+            ),  # fmt: skip
+        ]
+    return replace(rig, lasers=tuple(p.plane for p in planes)), gates
+
+
+def handeye_step(data: CalibrationData, rig: Rig, limits: GateLimits) -> tuple[Rig, list]:
+    """T_flange_sensor from cam0's board poses and the flange poses they were taken at."""
+    flange, target, T_sensor_cam = [], [], []
+    for frame, k, T_cam_board in data.board_poses(rig):
+        flange.append(frame.T_world_flange)
+        target.append(T_cam_board)
+        T_sensor_cam.append(rig.T_sensor_cam[k])
+    result = calibrate_handeye(flange, target, T_sensor_cam)
+    gates = [
+        Gate(
+            f"hand-eye target spread ({result.method})", result.spread_mm, limits.handeye_mm, "mm"
+        ),  # fmt: skip
+        Gate("hand-eye target spread, rotation", result.spread_deg, limits.handeye_deg, "deg"),
+    ]
+    return replace(rig, T_flange_sensor=result.T_flange_sensor), gates
+
+
+STEPS = {
+    "intrinsics": intrinsics_step,
+    "stereo": stereo_step,
+    "lasers": lasers_step,
+    "handeye": handeye_step,
+}
+
+
+def calibrate(
+    data: CalibrationData,
+    in_force: Rig,
+    steps: tuple[str, ...] = tuple(STEPS),
+    limits: GateLimits = GateLimits(),
+    progress: Callable[[str], None] | None = None,
+) -> CalibrationRun:
+    """Run ``steps`` in order, each on the rig the ones before produced, starting from the rig
+    in force (which supplies the name, the camera names and the sensor frame)."""
+    rig, gates = in_force, []
+    for step in steps:
+        if progress is not None:
+            progress(step)
+        rig, found = STEPS[step](data, rig, limits)
+        gates += found
+    not_found = {name: view_set.not_found for name, view_set in data.views.items()}
+    return CalibrationRun(rig, tuple(gates), not_found)
+
+
+def write_rig(run: CalibrationRun, out: str | Path) -> Path:
+    """Write the rig of a passed run into ``out`` (rig.yaml and one camera_info per camera)."""
+    if not run.passed:
+        failed = ", ".join(g.quantity for g in run.gates if not g.passed)
+        raise ValueError(f"{out}: not written: the calibration failed its gates ({failed})")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    save_rig(run.rig, out / "rig.yaml")
+    return out / "rig.yaml"

@@ -1,0 +1,82 @@
+"""The calibration routine end to end on the bundled calibration session, against its truth."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from calibration.camera_info import read_camera_info
+from calibration.rig import load_rig
+from calibration.targets import load_board
+from drivers.session import SessionReader
+from stripescan.calibrate import CalibrationData, GateLimits, calibrate, write_rig
+from stripescan.cli import main
+from tests.conftest import ROOT, SESSIONS
+
+SESSION = SESSIONS / "calibration"
+BOARD = ROOT / "fixtures" / "boards" / "calibration-chessboard.yaml"
+TRUTH = SESSION / "calibration" / "rig.yaml"
+
+
+@pytest.fixture(scope="module")
+def calibrated(tmp_path_factory):
+    out = tmp_path_factory.mktemp("rig")
+    status = main(["calibrate", "all", "--session", str(SESSION), "--board", str(BOARD),
+                   "--out", str(out), "--quiet"])  # fmt: skip
+    assert status == 0
+    return load_rig(out / "rig.yaml"), out
+
+
+def test_intrinsics_are_within_the_bounds(calibrated):
+    """Measured: focal length -0.034 % (cam0) and -0.014 % (cam1), principal point within
+    0.21 px."""
+    rig, out = calibrated
+    for true, found in zip(load_rig(TRUTH).cameras, rig.cameras, strict=True):
+        assert np.allclose(np.diag(found.K)[:2] / np.diag(true.K)[:2], 1.0, atol=0.002)
+        assert np.allclose(found.K[:2, 2], true.K[:2, 2], atol=1.0)
+        assert read_camera_info(out / f"{found.name}.yaml").K == pytest.approx(found.K)
+
+
+def test_laser_planes_are_within_the_bounds(calibrated):
+    """Measured: normals within 0.025°, offsets within 0.09 mm."""
+    rig, _ = calibrated
+    for true, found in zip(load_rig(TRUTH).lasers, rig.lasers, strict=True):
+        assert found.id == true.id
+        sign = np.sign(true.normal @ found.normal)
+        angle = np.degrees(np.arccos(min(1.0, abs(true.normal @ found.normal))))
+        assert angle < 0.05
+        assert abs(sign * found.offset_mm - true.offset_mm) < 0.1
+
+
+def test_stereo_and_hand_eye_are_within_the_bounds(calibrated):
+    """Measured: cam1's pose 0.043° and 0.05 mm off; hand–eye 0.018° and 0.16 mm."""
+    rig, _ = calibrated
+    truth = load_rig(TRUTH)
+    for true_T, found_T, degrees, mm in (
+        (truth.T_sensor_cam[1], rig.T_sensor_cam[1], 0.1, 0.5),
+        (truth.T_flange_sensor, rig.T_flange_sensor, 0.1, 0.5),
+    ):
+        error = np.linalg.inv(true_T) @ found_T
+        assert np.degrees(Rotation.from_matrix(error[:3, :3]).magnitude()) < degrees
+        assert np.linalg.norm(true_T[:3, 3] - found_T[:3, 3]) < mm
+
+
+def test_a_failed_gate_writes_nothing(tmp_path, capsys):
+    data = CalibrationData.open(SessionReader(SESSION), load_board(BOARD))
+    run = calibrate(data, load_rig(TRUTH), ("intrinsics",), GateLimits(intrinsics_rms_px=0.01))
+    assert not run.passed
+    assert "FAIL" in run.table() and "cam0 reprojection RMS" in run.table()
+    with pytest.raises(ValueError, match="not written: the calibration failed its gates"):
+        write_rig(run, tmp_path / "rig")
+    assert not (tmp_path / "rig").exists()
+
+
+def test_a_bad_board_file_is_a_clear_error(tmp_path, capsys):
+    board = tmp_path / "board.yaml"
+    board.write_text("kind: chessboard\ninner_corners: [12]\nsquare_mm: 28\n")
+    status = main(["calibrate", "intrinsics", "--session", str(SESSION), "--board", str(board),
+                   "--out", str(tmp_path / "rig")])  # fmt: skip
+    assert status == 2
+    assert str(board) in capsys.readouterr().err
+    assert not (tmp_path / "rig").exists()
