@@ -10,19 +10,24 @@ the rig in force is only replaced, as a whole, when every gate passes.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
 from calibration.handeye import calibrate_handeye
-from calibration.intrinsics import calibrate_intrinsics
+from calibration.intrinsics import IntrinsicsResult, calibrate_intrinsics, images_from_folder
 from calibration.laser_planes import PlaneView, calibrate_laser_plane
 from calibration.rig import Rig, save_rig
 from calibration.stereo import calibrate_stereo
 from calibration.targets import Board, ViewSet, board_pose, detect_views
 from drivers.session import FrameRecord, SessionReader
 from drivers.session_format import AMBIENT_LASER
+
+# OpenCV's classic chessboard detector with an 11x11 corner refinement: findChessboardCornersSB
+# reads the simulated boards' focal lengths 0.3 % long, this 0.03 %, and it reproduces OpenCV's
+# published calibration of its own sample images.
+CORNER_DETECTOR = "subpix"
 
 
 @dataclass(frozen=True)
@@ -71,6 +76,7 @@ class CalibrationRun:
     rig: Rig
     gates: tuple[Gate, ...]
     not_found: dict[str, tuple[str, ...]]
+    notes: tuple[str, ...] = ()
 
     @property
     def passed(self) -> bool:
@@ -95,12 +101,10 @@ def session_views(
             for by_camera in sweeps.values()
             if AMBIENT_LASER in by_camera.get(spec.id, {})
         ]
-        # OpenCV's classic detector with an 11x11 corner refinement: findChessboardCornersSB
-        # reads the simulated boards' focal lengths 0.3 % long, this 0.03 %.
         views[spec.id] = detect_views(
             board,
             ((name, session.read_image(frame)) for name, frame in ambient),
-            chessboard_method="subpix",
+            chessboard_method=CORNER_DETECTOR,
         )
     return views, sweeps
 
@@ -114,11 +118,15 @@ class CalibrationData:
     board: Board
     views: dict[str, ViewSet]
     sweeps: dict[int, dict]
+    fix_aspect_ratio: bool = False  # intrinsics with fx = fy
+    notes: list[str] = field(default_factory=list)  # what the steps chose or left out
 
     @classmethod
-    def open(cls, session: SessionReader, board: Board) -> CalibrationData:
+    def open(
+        cls, session: SessionReader, board: Board, *, fix_aspect_ratio: bool = False
+    ) -> CalibrationData:
         views, sweeps = session_views(session, board)
-        return cls(session, board, views, sweeps)
+        return cls(session, board, views, sweeps, fix_aspect_ratio)
 
     def pairs(self, camera0: str, camera1: str) -> dict[str, str]:
         """The two cameras' ambient frames of the same sweep: cam0 file -> cam1 file."""
@@ -162,19 +170,43 @@ class CalibrationData:
         return views
 
 
+def intrinsics_gates(result: IntrinsicsResult, limits: GateLimits) -> list[Gate]:
+    """The gates of one camera's intrinsics: reprojection RMS and image coverage."""
+    name = result.camera.name
+    return [
+        Gate(f"{name} reprojection RMS", result.rms_px, limits.intrinsics_rms_px, "px"),
+        Gate(f"{name} image coverage", result.coverage, limits.coverage, "", False),
+    ]
+
+
+def folder_intrinsics(
+    folder: str | Path,
+    board: Board,
+    name: str,
+    *,
+    fix_aspect_ratio: bool = False,
+    limits: GateLimits = GateLimits(),
+) -> tuple[IntrinsicsResult, list[Gate]]:
+    """One camera's intrinsics from a folder of board images, and their gates."""
+    views = detect_views(board, images_from_folder(folder), chessboard_method=CORNER_DETECTOR)
+    result = calibrate_intrinsics(views, name, fix_aspect_ratio=fix_aspect_ratio)
+    return result, intrinsics_gates(result, limits)
+
+
 def intrinsics_step(data: CalibrationData, rig: Rig, limits: GateLimits) -> tuple[Rig, list]:
     """Every camera's intrinsics from its board views. Views dropped as outliers (a corner
     mislocated) are dropped from ``data`` for the later steps too."""
     cameras, gates = [], []
     for model in rig.cameras:
-        result = calibrate_intrinsics(data.views[model.name], model.name)
+        result = calibrate_intrinsics(
+            data.views[model.name], model.name, fix_aspect_ratio=data.fix_aspect_ratio
+        )
         cameras.append(result.camera)
+        if result.dropped:
+            data.notes.append(f"{model.name}: outlier views dropped: {', '.join(result.dropped)}")
         kept = tuple(d for d in data.views[model.name].detections if d.name not in result.dropped)
         data.views[model.name] = replace(data.views[model.name], detections=kept)
-        gates += [
-            Gate(f"{model.name} reprojection RMS", result.rms_px, limits.intrinsics_rms_px, "px"),
-            Gate(f"{model.name} image coverage", result.coverage, limits.coverage, "", False),
-        ]
+        gates += intrinsics_gates(result, limits)
     return replace(rig, cameras=tuple(cameras)), gates
 
 
@@ -243,6 +275,8 @@ def handeye_step(data: CalibrationData, rig: Rig, limits: GateLimits) -> tuple[R
         target.append(T_cam_board)
         T_sensor_cam.append(rig.T_sensor_cam[k])
     result = calibrate_handeye(flange, target, T_sensor_cam)
+    spreads = ", ".join(f"{m} {mm:.3g} mm {deg:.3g}°" for m, (mm, deg) in result.per_method.items())
+    data.notes.append(f"hand-eye: {result.method} chosen; target spread by method: {spreads}")
     gates = [
         Gate(
             f"hand-eye target spread ({result.method})", result.spread_mm, limits.handeye_mm, "mm"
@@ -276,7 +310,7 @@ def calibrate(
         rig, found = STEPS[step](data, rig, limits)
         gates += found
     not_found = {name: view_set.not_found for name, view_set in data.views.items()}
-    return CalibrationRun(rig, tuple(gates), not_found)
+    return CalibrationRun(rig, tuple(gates), not_found, tuple(data.notes))
 
 
 def write_rig(run: CalibrationRun, out: str | Path) -> Path:

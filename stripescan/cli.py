@@ -163,8 +163,13 @@ def _calibrate(args: argparse.Namespace) -> int:
     from drivers.session import SessionReader
     from stripescan.calibrate import STEPS, CalibrationData, calibrate, write_rig
 
-    session = SessionReader(args.session)
     board = load_board(args.board)
+    if args.images is not None:
+        return _calibrate_folder(args, board)
+    if args.session is None:
+        print("stripescan calibrate: give --session (or --images for intrinsics)", file=sys.stderr)
+        return 2
+    session = SessionReader(args.session)
     in_force_path = args.rig or (
         args.out / "rig.yaml"
         if (args.out / "rig.yaml").exists()
@@ -177,10 +182,13 @@ def _calibrate(args: argparse.Namespace) -> int:
         if not args.quiet:
             print(f"calibrating: {step}", file=sys.stderr)
 
-    run = calibrate(CalibrationData.open(session, board), in_force, steps, progress=progress)
+    data = CalibrationData.open(session, board, fix_aspect_ratio=args.fix_aspect_ratio)
+    run = calibrate(data, in_force, steps, progress=progress)
     for camera, names in run.not_found.items():
         if names:
             print(f"  {camera}: board not found in {', '.join(names)}")
+    for note in run.notes:
+        print(f"  {note}")
     print(run.table())
     if not run.passed:
         print(
@@ -190,6 +198,34 @@ def _calibrate(args: argparse.Namespace) -> int:
         )
         return 1
     print(f"wrote {write_rig(run, args.out)} (steps: {', '.join(steps)}; from {in_force_path})")
+    return 0
+
+
+def _calibrate_folder(args: argparse.Namespace, board) -> int:
+    """``calibrate intrinsics --images DIR --camera NAME``: one camera_info file."""
+    from calibration.camera_info import write_camera_info
+    from stripescan.calibrate import folder_intrinsics
+
+    if args.step != "intrinsics" or not args.camera:
+        print("stripescan calibrate: --images takes the intrinsics step and --camera NAME",
+              file=sys.stderr)  # fmt: skip
+        return 2
+    result, gates = folder_intrinsics(
+        args.images, board, args.camera, fix_aspect_ratio=args.fix_aspect_ratio
+    )
+    if result.not_found:
+        print(f"  board not found in {', '.join(result.not_found)}")
+    if result.dropped:
+        print(f"  outlier views dropped: {', '.join(result.dropped)}")
+    print("\n".join(gate.row() for gate in gates))
+    if not all(gate.passed for gate in gates):
+        print(
+            f"stripescan calibrate: a gate failed; nothing written to {args.out}", file=sys.stderr
+        )
+        return 1
+    args.out.mkdir(parents=True, exist_ok=True)
+    write_camera_info(result.camera, args.out / f"{args.camera}.yaml")
+    print(f"wrote {args.out / f'{args.camera}.yaml'}")
     return 0
 
 
@@ -328,13 +364,16 @@ def build_parser() -> argparse.ArgumentParser:
         "camera_info per camera) only when every gate passes; otherwise exit 1.",
     )
     cal.add_argument("step", choices=("intrinsics", "stereo", "lasers", "handeye", "all"))
-    cal.add_argument("--session", type=Path, required=True, help="the calibration session")
+    cal.add_argument("--session", type=Path, help="the calibration session")
+    cal.add_argument("--images", type=Path, metavar="DIR", help="intrinsics from a folder")
+    cal.add_argument("--camera", help="the camera's name, with --images")
     cal.add_argument("--board", type=Path, required=True, metavar="BOARD.yaml", help="target")
     cal.add_argument("--out", type=Path, required=True, metavar="RIG_DIR", help="rig folder")
     cal.add_argument(
         "--rig", type=Path, metavar="RIG.yaml",
         help="the rig in force (default RIG_DIR/rig.yaml, else the session's calibration)",
     )  # fmt: skip
+    cal.add_argument("--fix-aspect-ratio", action="store_true", help="intrinsics with fx = fy")
     cal.add_argument("--quiet", action="store_true", help="no progress on stderr")
     cal.set_defaults(run=_calibrate)
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import shutil
+
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
@@ -12,7 +14,7 @@ from calibration.targets import load_board
 from drivers.session import SessionReader
 from stripescan.calibrate import CalibrationData, GateLimits, calibrate, write_rig
 from stripescan.cli import main
-from tests.conftest import ROOT, SESSIONS
+from tests.conftest import ROOT, SESSIONS, SHARED_DATA
 
 SESSION = SESSIONS / "calibration"
 BOARD = ROOT / "fixtures" / "boards" / "calibration-chessboard.yaml"
@@ -80,3 +82,22 @@ def test_a_bad_board_file_is_a_clear_error(tmp_path, capsys):
     assert status == 2
     assert str(board) in capsys.readouterr().err
     assert not (tmp_path / "rig").exists()
+
+
+@pytest.mark.skipif(
+    not (SHARED_DATA / "opencv_stereo").is_dir(), reason="needs ../shared/data/opencv_stereo"
+)
+def test_intrinsics_from_an_image_folder_write_a_camera_info(tmp_path, capsys):
+    images = tmp_path / "left"
+    images.mkdir()
+    for path in sorted((SHARED_DATA / "opencv_stereo").glob("left*.jpg")):
+        shutil.copy(path, images)
+    status = main(["calibrate", "intrinsics", "--images", str(images), "--camera", "left",
+                   "--board", str(ROOT / "fixtures" / "boards" / "opencv-chessboard.yaml"),
+                   "--out", str(tmp_path / "rig"), "--fix-aspect-ratio"])  # fmt: skip
+    assert status == 0
+    out = capsys.readouterr().out
+    assert "outlier views dropped: left02.jpg" in out  # OpenCV's own worst view, 1.18 px
+    camera = read_camera_info(tmp_path / "rig" / "left.yaml")
+    assert camera.K[0, 0] == pytest.approx(camera.K[1, 1])
+    assert camera.K[0, 0] == pytest.approx(535.9, abs=10.0)
