@@ -22,6 +22,7 @@ MODULES = (
     "benchmarks.bench_voxels",
     "benchmarks.bench_stripes",
     "benchmarks.bench_triangulation",
+    "benchmarks.bench_calibration",
 )
 
 

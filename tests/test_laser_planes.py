@@ -286,6 +286,11 @@ def fabscan_camera() -> tuple[CameraModel, LaserPlane]:
 
 @pytest.fixture(scope="module")
 def fabscan_views():
+    return load_fabscan_views()
+
+
+def load_fabscan_views() -> dict[int, list[PlaneView]]:
+    """Per laser, a PlaneView for each FabScanPi pattern frame, with its detected board pose."""
     camera, _ = fabscan_camera()
     views: dict[int, list[PlaneView]] = {0: [], 1: []}
     for number in FABSCAN_PATTERNS:

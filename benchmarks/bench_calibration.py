@@ -1,0 +1,90 @@
+"""Calibration accuracy: the whole routine on the bundled calibration session against its
+truth, OpenCV's left sample camera against OpenCV's published calibration (the peer, measured
+by OpenCV on the same images), and the FabScanPi's laser 0 against the scanner's own plane."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from benchmarks.figures import Figure
+from calibration.intrinsics import calibrate_intrinsics
+from calibration.laser_planes import calibrate_laser_plane
+from calibration.rig import load_rig
+from calibration.targets import load_board
+from drivers.session import SessionReader
+from stripescan.calibrate import CalibrationData, calibrate
+from tests.conftest import ROOT, SESSIONS, SHARED_DATA
+from tests.test_intrinsics import _left_views
+from tests.test_laser_planes import (
+    FABSCAN_BOARD,
+    fabscan_camera,
+    load_fabscan_views,
+    plane_error,
+)
+from tests.test_stripes import FABSCAN_SETTINGS
+from triangulation.stripes import StripeSettings
+
+SESSION = SESSIONS / "calibration"
+OPENCV_RMS_PX, OPENCV_FX = 0.39259, 535.9157  # OpenCV's published left-camera calibration
+
+
+def _simulated() -> list[Figure]:
+    truth = load_rig(SESSION / "calibration" / "rig.yaml")
+    board = load_board(ROOT / "fixtures" / "boards" / "calibration-chessboard.yaml")
+    started = time.perf_counter()
+    run = calibrate(CalibrationData.open(SessionReader(SESSION), board), truth)
+    seconds = time.perf_counter() - started
+    rig = run.rig
+    focal = max(
+        abs(f.K[0, 0] / t.K[0, 0] - 1) for f, t in zip(rig.cameras, truth.cameras, strict=True)
+    )
+    centre = max(
+        np.abs(f.K[:2, 2] - t.K[:2, 2]).max()
+        for f, t in zip(rig.cameras, truth.cameras, strict=True)
+    )
+    planes = [plane_error(f, t) for f, t in zip(rig.lasers, truth.lasers, strict=True)]
+    error = np.linalg.inv(truth.T_flange_sensor) @ rig.T_flange_sensor
+    return [
+        Figure("calibration_sim_focal_error", 100 * focal, "%"),
+        Figure("calibration_sim_principal_point_error", float(centre), "px"),
+        Figure("calibration_sim_laser_normal_error", max(d for d, _ in planes), "deg"),
+        Figure("calibration_sim_laser_offset_error", max(mm for _, mm in planes), "mm"),
+        Figure(
+            "calibration_sim_handeye_rotation_error",
+            float(np.degrees(Rotation.from_matrix(error[:3, :3]).magnitude())),
+            "deg",
+        ),
+        Figure(
+            "calibration_sim_handeye_translation_error",
+            float(np.linalg.norm(truth.T_flange_sensor[:3, 3] - rig.T_flange_sensor[:3, 3])),
+            "mm",
+        ),
+        Figure("calibration_sim_all_steps_time", seconds, "s"),
+    ]
+
+
+def _real() -> list[Figure]:
+    if not (SHARED_DATA / "opencv_stereo").is_dir():
+        return []
+    left = calibrate_intrinsics(
+        _left_views(), "left", fix_aspect_ratio=True, outlier_factor=math.inf
+    )
+    _, reference = fabscan_camera()
+    views = load_fabscan_views()
+    settings = StripeSettings(**FABSCAN_SETTINGS)
+    laser0 = calibrate_laser_plane(0, views[0], board=FABSCAN_BOARD, stripe_settings=settings)
+    degrees, mm = plane_error(laser0.plane, reference)
+    return [
+        Figure("calibration_opencv_left_rms", left.rms_px, "px", baseline=OPENCV_RMS_PX),
+        Figure("calibration_opencv_left_fx", float(left.camera.K[0, 0]), "px", baseline=OPENCV_FX),
+        Figure("calibration_fabscan_laser0_normal_error", degrees, "deg"),
+        Figure("calibration_fabscan_laser0_offset_error", mm, "mm"),
+    ]
+
+
+def run() -> list[Figure]:
+    return _simulated() + _real()
