@@ -166,8 +166,13 @@ def _calibrate(args: argparse.Namespace) -> int:
     board = load_board(args.board)
     if args.images is not None:
         return _calibrate_folder(args, board)
+    if args.capture is not None:
+        args.session = _capture_calibration_session(args)
     if args.session is None:
-        print("stripescan calibrate: give --session (or --images for intrinsics)", file=sys.stderr)
+        print(
+            "stripescan calibrate: give --session, --capture RIG.yaml, or --images for intrinsics",
+            file=sys.stderr,
+        )
         return 2
     session = SessionReader(args.session)
     in_force_path = args.rig or (
@@ -199,6 +204,24 @@ def _calibrate(args: argparse.Namespace) -> int:
         return 1
     print(f"wrote {write_rig(run, args.out)} (steps: {', '.join(steps)}; from {in_force_path})")
     return 0
+
+
+def _capture_calibration_session(args: argparse.Namespace) -> Path:
+    """Record a calibration session through the rig's devices into RIG_DIR/capture."""
+    from stripescan.progress import ProgressBar
+    from stripescan.rig_config import load_rig_config
+    from stripescan.scan import scan
+
+    out = args.out / "capture"
+    summary = scan(
+        load_rig_config(args.capture),
+        out,
+        sweeps=args.sweeps,
+        board_port=args.laser_port,
+        progress=ProgressBar("capture", quiet=args.quiet),
+    )
+    print(f"captured {summary.frames_written} frames in {summary.sweeps} sweeps into {out}")
+    return out
 
 
 def _calibrate_folder(args: argparse.Namespace, board) -> int:
@@ -367,6 +390,12 @@ def build_parser() -> argparse.ArgumentParser:
     cal.add_argument("--session", type=Path, help="the calibration session")
     cal.add_argument("--images", type=Path, metavar="DIR", help="intrinsics from a folder")
     cal.add_argument("--camera", help="the camera's name, with --images")
+    cal.add_argument(
+        "--capture", type=Path, metavar="RIG.yaml",
+        help="first record a calibration session through this rig's devices (RIG_DIR/capture)",
+    )  # fmt: skip
+    cal.add_argument("--sweeps", type=int, help="with --capture: board poses to record")
+    cal.add_argument("--laser-port", metavar="PORT", help="with --capture: the board's port")
     cal.add_argument("--board", type=Path, required=True, metavar="BOARD.yaml", help="target")
     cal.add_argument("--out", type=Path, required=True, metavar="RIG_DIR", help="rig folder")
     cal.add_argument(

@@ -6,11 +6,13 @@ import shutil
 
 import numpy as np
 import pytest
+import yaml
 from scipy.spatial.transform import Rotation
 
 from calibration.camera_info import read_camera_info
 from calibration.rig import load_rig
 from calibration.targets import load_board
+from drivers.board_emulator import BoardEmulator
 from drivers.session import SessionReader
 from stripescan.calibrate import CalibrationData, GateLimits, calibrate, write_rig
 from stripescan.cli import main
@@ -101,3 +103,26 @@ def test_intrinsics_from_an_image_folder_write_a_camera_info(tmp_path, capsys):
     camera = read_camera_info(tmp_path / "rig" / "left.yaml")
     assert camera.K[0, 0] == pytest.approx(camera.K[1, 1])
     assert camera.K[0, 0] == pytest.approx(535.9, abs=10.0)
+
+
+def test_capture_through_the_drivers_then_calibrate(tmp_path, capsys):
+    """``--capture`` records the session through the rig's devices first: here cameras that
+    play the bundled calibration session back, and the emulated laser board."""
+    rig = yaml.safe_load((ROOT / "fixtures" / "rigs" / "fig10-playback.yaml").read_text())
+    rig["calibration"] = str(TRUTH)
+    for camera in rig["cameras"]:
+        camera["session"] = str(SESSION)
+    rig["poses"]["session"] = str(SESSION)
+    (tmp_path / "rig.yaml").write_text(yaml.safe_dump(rig))
+    out = tmp_path / "rig"
+    with BoardEmulator() as emulator:
+        status = main(["calibrate", "all", "--capture", str(tmp_path / "rig.yaml"),
+                       "--laser-port", emulator.device, "--board", str(BOARD),
+                       "--out", str(out), "--quiet"])  # fmt: skip
+        assert emulator.mask == 0
+    assert status == 0
+    assert "captured 64 frames in 8 sweeps" in capsys.readouterr().out
+    assert SessionReader(out / "capture").complete
+    assert load_rig(out / "rig.yaml").cameras[0].K[0, 0] == pytest.approx(
+        load_rig(TRUTH).cameras[0].K[0, 0], rel=0.002
+    )
