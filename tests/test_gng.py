@@ -1,0 +1,201 @@
+"""Tests of modeling.gng: the Growing Neural Gas estimator."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+
+from modeling.gng import GrowingNeuralGas
+
+
+def _two_clusters(n: int = 2000, gap_mm: float = 1000.0) -> np.ndarray:
+    """``n`` points in each of two balls of 20 mm radius, ``gap_mm`` apart along x: (2n, 3)."""
+    rng = np.random.default_rng(5)
+    ball = rng.uniform(-20.0, 20.0, size=(2 * n, 3))
+    ball[n:, 0] += gap_mm
+    return ball
+
+
+def test_line_segment_gives_ordered_chain() -> None:
+    t = np.linspace(0.0, 100.0, 500)
+    points = np.column_stack([t, 2.0 * t, np.zeros_like(t)])
+    gng = GrowingNeuralGas(12, lambda_=100, n_signals=3600, random_state=0).fit(points)
+    assert gng.nodes_.shape == (12, 3)
+    # Ranking nodes along the line, each edge must join consecutive ranks: a connected chain.
+    rank = np.empty(12, dtype=np.int64)
+    rank[np.argsort(gng.nodes_[:, 0])] = np.arange(12)
+    chain = sorted(tuple(sorted(rank[e])) for e in gng.edges_)
+    assert chain == [(i, i + 1) for i in range(11)]
+    assert np.all(np.bincount(gng.edges_.ravel(), minlength=12) <= 2)
+
+
+def test_edges_are_sorted_pairs() -> None:
+    gng = GrowingNeuralGas(30, lambda_=50, n_signals=3000, random_state=1)
+    gng.fit(np.random.default_rng(0).normal(size=(500, 3)))
+    e = gng.edges_
+    assert e.dtype == np.int64 and np.all(e[:, 0] < e[:, 1])
+    assert np.array_equal(e, np.unique(e, axis=0))
+    assert gng.edge_ages_.shape == (len(e),) and np.all(gng.edge_ages_ <= gng.age_max)
+    assert gng.n_signals_seen_ == 3000
+
+
+def test_unsampled_far_node_is_removed_by_edge_ageing() -> None:
+    points = np.random.default_rng(2).uniform(-10.0, 10.0, size=(400, 3))
+    gng = GrowingNeuralGas(20, lambda_=10**6, n_signals=300, random_state=3).fit(points)
+    k = gng.nodes_.shape[0]
+    # Hang a node 10 m away off node 0; it is never s1 or s2, so its edge only ages.
+    gng.nodes_ = np.vstack([gng.nodes_, [10000.0, 0.0, 0.0]])
+    gng.errors_ = np.append(gng.errors_, 0.0)
+    gng.edges_ = np.vstack([gng.edges_, [0, k]])
+    gng.edge_ages_ = np.append(gng.edge_ages_, 0)
+    gng.partial_fit(points, n_signals=3000)
+    assert gng.nodes_.shape[0] == k
+    assert np.all(np.abs(gng.nodes_) < 100.0)
+
+
+def test_growth_reaches_max_nodes_and_stops() -> None:
+    points = np.random.default_rng(4).uniform(0.0, 100.0, size=(1000, 3))
+    gng = GrowingNeuralGas(25, lambda_=20, n_signals=2000, random_state=0).fit(points)
+    assert gng.nodes_.shape[0] == 25
+    gng.partial_fit(points, n_signals=500)
+    assert gng.nodes_.shape[0] == 25
+
+
+def test_default_n_signals_documented_value() -> None:
+    points = np.random.default_rng(4).uniform(0.0, 100.0, size=(200, 3))
+    gng = GrowingNeuralGas(5, lambda_=10, random_state=0).fit(points)
+    assert gng.n_signals_seen_ == 2 * 10 * 5
+    assert gng.nodes_.shape[0] == 5
+
+
+def test_same_seed_same_graph_other_seed_differs() -> None:
+    points = np.random.default_rng(6).normal(scale=50.0, size=(800, 3))
+
+    def run(seed: int) -> GrowingNeuralGas:
+        return GrowingNeuralGas(40, lambda_=50, n_signals=4000, random_state=seed).fit(points)
+
+    a, b, c = run(7), run(7), run(8)
+    assert np.array_equal(a.nodes_, b.nodes_) and np.array_equal(a.edges_, b.edges_)
+    assert np.array_equal(a.errors_, b.errors_)
+    assert not np.array_equal(a.nodes_, c.nodes_)
+
+
+def test_sample_weight_concentrates_nodes() -> None:
+    points = _two_clusters(gap_mm=200.0)
+    heavy = points[:, 0] < 100.0
+    weight = np.where(heavy, 9.0, 1.0)
+    gng = GrowingNeuralGas(40, lambda_=50, n_signals=6000, random_state=0)
+    gng.fit(points, sample_weight=weight)
+    # Count the nodes that win points of each cluster (stranded gap nodes win none).
+    n_heavy = np.unique(gng.predict(points[heavy])).size
+    n_light = np.unique(gng.predict(points[~heavy])).size
+    assert n_heavy > 2 * n_light
+
+
+def test_zero_weight_points_are_never_drawn() -> None:
+    points = _two_clusters(gap_mm=1000.0)
+    weight = (points[:, 0] < 500.0).astype(float)
+    gng = GrowingNeuralGas(20, lambda_=50, n_signals=3000, random_state=0)
+    # Start nodes may land in the unweighted cluster; after that no signal goes there.
+    gng.fit(points, sample_weight=weight)
+    assert np.all(gng.nodes_[:, 0] < 500.0)
+
+
+def test_predict_is_nearest_node() -> None:
+    rng = np.random.default_rng(9)
+    points = rng.normal(scale=30.0, size=(600, 3))
+    gng = GrowingNeuralGas(30, lambda_=40, n_signals=2000, random_state=0).fit(points)
+    queries = rng.normal(scale=40.0, size=(300, 3))
+    brute = np.argmin(((queries[:, None, :] - gng.nodes_[None]) ** 2).sum(-1), axis=1)
+    assert np.array_equal(gng.predict(queries), brute)
+
+
+def test_separated_clusters_give_two_components_of_live_nodes() -> None:
+    points = _two_clusters()
+    gng = GrowingNeuralGas(30, lambda_=50, n_signals=8000, random_state=0).fit(points)
+    # Plain GNG strands nodes inserted in the gap (they never win, so their mutual edges never
+    # age); the nodes that win some point must form one component per cluster.
+    live = np.unique(gng.predict(points))
+    assert live.size >= 10
+    e = gng.edges_[np.isin(gng.edges_, live).all(axis=1)]
+    k = gng.nodes_.shape[0]
+    graph = coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(k, k))
+    labels = connected_components(graph, directed=False)[1][live]
+    side = gng.nodes_[live, 0] > 500.0
+    assert len(set(labels)) == 2
+    assert set(zip(labels, side, strict=True)) == {
+        (labels[~side][0], False),
+        (labels[side][0], True),
+    }
+
+
+def test_errors_decay_geometrically_between_signals() -> None:
+    points = np.random.default_rng(10).uniform(0.0, 50.0, size=(300, 3))
+    beta = 0.01
+    gng = GrowingNeuralGas(10, lambda_=10**6, n_signals=200, beta=beta, random_state=0)
+    gng.fit(points)
+    before = gng.errors_.copy()
+    assert np.all(before > 0)
+    # A signal exactly at node 0 adds zero error and moves nothing but node 0's neighbours,
+    # so every error only decays: E_n = E_0 (1 - β)^n.
+    gng.partial_fit(np.repeat(gng.nodes_[:1], 2, axis=0), n_signals=50)
+    np.testing.assert_allclose(gng.errors_, before * (1.0 - beta) ** 50, rtol=1e-12)
+
+
+def test_insertion_halves_errors_and_places_node_midway() -> None:
+    points = np.array([[0.0, 0.0], [10.0, 0.0]])
+    gng = GrowingNeuralGas(3, lambda_=1, n_signals=0, beta=0.0, random_state=0).fit(points)
+    gng.nodes_ = np.array([[0.0, 0.0], [10.0, 0.0]])
+    gng.edges_ = np.array([[0, 1]])
+    gng.edge_ages_ = np.array([0])
+    gng.errors_ = np.array([4.0, 2.0])
+    # The signal at node 0 adds no error; then r splits the edge 0–1 (λ = 1).
+    gng.partial_fit(points[:1].repeat(2, axis=0), n_signals=1)
+    assert gng.nodes_.shape[0] == 3
+    moved = 10.0 - 0.0006 * 10.0
+    np.testing.assert_allclose(gng.nodes_[2], [moved / 2.0, 0.0])
+    np.testing.assert_allclose(gng.errors_, [2.0, 1.0, 2.0])
+    assert gng.edges_.tolist() == [[0, 2], [1, 2]]
+
+
+def test_partial_fit_unfitted_fits_from_scratch() -> None:
+    points = np.random.default_rng(11).normal(size=(100, 2))
+    gng = GrowingNeuralGas(8, lambda_=10, random_state=0).partial_fit(points, n_signals=50)
+    assert gng.n_signals_seen_ == 50 and gng.nodes_.shape[1] == 2
+    assert gng.n_signals is None
+
+
+@pytest.mark.parametrize(
+    ("points", "weight", "message"),
+    [
+        (np.zeros((5,)), None, "2-D"),
+        (np.zeros((1, 3)), None, "at least 2"),
+        (np.array([[0.0, 0.0, np.nan], [1.0, 1.0, 1.0]]), None, "non-finite"),
+        (np.zeros((3, 3)), np.array([1.0, -1.0, 1.0]), "negative"),
+        (np.zeros((3, 3)), np.zeros(3), "all zero"),
+        (np.zeros((3, 3)), np.ones(2), "shape"),
+        (np.zeros((3, 3)), np.array([1.0, np.inf, 1.0]), "non-finite"),
+    ],
+)
+def test_invalid_input_raises(points: np.ndarray, weight: np.ndarray | None, message: str) -> None:
+    with pytest.raises(ValueError, match=message):
+        GrowingNeuralGas(5, n_signals=10).fit(points, sample_weight=weight)
+
+
+@pytest.mark.parametrize(
+    "params",
+    [{"max_nodes": 1}, {"lambda_": 0}, {"epsilon_b": 0.0}, {"age_max": 0}, {"beta": 1.0}],
+)
+def test_invalid_parameters_raise(params: dict) -> None:
+    with pytest.raises(ValueError, match="invalid parameter"):
+        GrowingNeuralGas(**{"n_signals": 10, **params}).fit(np.zeros((3, 3)))
+
+
+def test_predict_checks_dimension_and_fitted() -> None:
+    with pytest.raises(ValueError, match="not fitted"):
+        GrowingNeuralGas().predict(np.zeros((1, 3)))
+    gng = GrowingNeuralGas(5, n_signals=10, random_state=0).fit(np.eye(3))
+    with pytest.raises(ValueError, match="points must be"):
+        gng.predict(np.zeros((1, 2)))
