@@ -23,6 +23,7 @@ MODULES = (
     "benchmarks.bench_stripes",
     "benchmarks.bench_triangulation",
     "benchmarks.bench_calibration",
+    "benchmarks.bench_gng",
 )
 
 
