@@ -59,8 +59,14 @@ def _run_signals(
     age_max: int,
     alpha: float,
     beta: float,
+    lazy: bool,
 ) -> int:
     """Apply the signals ``points[signals]`` to the graph state in place; return the new count.
+
+    With ``lazy`` the decay E <- E - beta E of step x is kept as one common factor instead of
+    being applied to every node after every signal (Fišer, Faigl & Kulich 2013): ``err`` then
+    holds E / scale while the loop runs, which orders the nodes the same way, and is turned
+    back into E at the end. The same arithmetic up to rounding, and no pass over all nodes.
 
     State, all with capacity ``cap`` = max_nodes: ``w`` (cap, D) node positions (mm), ``err``
     (cap,) accumulated squared errors (mm²), ``age`` (cap, cap) int32 symmetric edge ages with -1
@@ -73,6 +79,7 @@ def _run_signals(
     for i in range(cap):
         if active[i]:
             n_active += 1
+    scale = 1.0
     for t in range(signals.shape[0]):
         xi = points[signals[t]]
         # iii: nearest and second nearest by squared Euclidean distance (ties: lowest slot).
@@ -95,15 +102,27 @@ def _run_signals(
             elif d < d2:
                 s2 = i
                 d2 = d
-        # iv, vi: age s1's edges and drag its neighbours.
+        # iv, vi and viii in one pass over s1's row: only s1's edges age, so only they can
+        # pass age_max; the edge to s2 is reset by vii and never removed.
         for j in range(cap):
             if age[s1, j] >= 0:
-                age[s1, j] += 1
-                age[j, s1] = age[s1, j]
                 for k in range(dim):
                     w[j, k] += epsilon_n * (xi[k] - w[j, k])
+                grown = age[s1, j] + 1
+                if grown > age_max and j != s2:
+                    age[s1, j] = -1
+                    age[j, s1] = -1
+                    deg[s1] -= 1
+                    deg[j] -= 1
+                    if deg[j] == 0:
+                        active[j] = False
+                        err[j] = 0.0
+                        n_active -= 1
+                else:
+                    age[s1, j] = grown
+                    age[j, s1] = grown
         # v: error before moving s1.
-        err[s1] += d1
+        err[s1] += d1 / scale
         for k in range(dim):
             w[s1, k] += epsilon_b * (xi[k] - w[s1, k])
         # vii
@@ -112,17 +131,6 @@ def _run_signals(
             deg[s2] += 1
         age[s1, s2] = 0
         age[s2, s1] = 0
-        # viii
-        for j in range(cap):
-            if age[s1, j] > age_max:
-                age[s1, j] = -1
-                age[j, s1] = -1
-                deg[s1] -= 1
-                deg[j] -= 1
-                if deg[j] == 0:
-                    active[j] = False
-                    err[j] = 0.0
-                    n_active -= 1
         n_seen += 1
         # ix
         if n_seen % lambda_ == 0 and n_active < cap:
@@ -139,8 +147,17 @@ def _run_signals(
                 _insert(w, err, age, deg, active, q, f, alpha)
                 n_active += 1
         # x
-        for i in range(cap):
-            err[i] -= beta * err[i]
+        if lazy:
+            scale -= beta * scale
+            if scale < 1e-150:  # fold the factor in before it underflows
+                for i in range(cap):
+                    err[i] *= scale
+                scale = 1.0
+        else:
+            for i in range(cap):
+                err[i] -= beta * err[i]
+    for i in range(cap):
+        err[i] *= scale
     return n_seen
 
 
@@ -197,6 +214,9 @@ class GrowingNeuralGas:
         Factor on the errors of q and f at an insertion.
     beta:
         Fraction of every error removed after each signal.
+    error_decay:
+        ``"lazy"`` (default) keeps that decay as one common factor, exactly as the paper's
+        E <- E - beta E up to rounding; ``"eager"`` applies it to every node after every signal.
     random_state:
         Seed of the numpy generator for the start nodes and the signal draws.
 
@@ -222,6 +242,7 @@ class GrowingNeuralGas:
         age_max: int = 88,
         alpha: float = 0.5,
         beta: float = 0.0005,
+        error_decay: str = "lazy",
         random_state: int | None = None,
     ) -> None:
         self.max_nodes = max_nodes
@@ -232,6 +253,7 @@ class GrowingNeuralGas:
         self.age_max = age_max
         self.alpha = alpha
         self.beta = beta
+        self.error_decay = error_decay
         self.random_state = random_state
 
     def fit(self, points: np.ndarray, sample_weight: np.ndarray | None = None) -> GrowingNeuralGas:
@@ -318,6 +340,7 @@ class GrowingNeuralGas:
             (isinstance(self.age_max, int | np.integer) and self.age_max >= 1, "age_max >= 1"),
             (0.0 < self.alpha <= 1.0, "0 < alpha <= 1"),
             (0.0 <= self.beta < 1.0, "0 <= beta < 1"),
+            (self.error_decay in ("lazy", "eager"), "error_decay 'lazy' or 'eager'"),
         ]
         for ok, rule in checks:
             if not ok:
@@ -351,7 +374,7 @@ class GrowingNeuralGas:
             n_seen = _run_signals(
                 x, signals, w, err, age, deg, active, n_seen, int(self.lambda_),
                 float(self.epsilon_b), float(self.epsilon_n), int(self.age_max),
-                float(self.alpha), float(self.beta),
+                float(self.alpha), float(self.beta), self.error_decay == "lazy",
             )  # fmt: skip
             done += size
         keep = np.flatnonzero(active)

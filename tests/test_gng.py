@@ -199,3 +199,16 @@ def test_predict_checks_dimension_and_fitted() -> None:
     gng = GrowingNeuralGas(5, n_signals=10, random_state=0).fit(np.eye(3))
     with pytest.raises(ValueError, match="points must be"):
         gng.predict(np.zeros((1, 2)))
+
+
+def test_lazy_and_eager_error_decay_give_the_same_graph():
+    rng = np.random.default_rng(5)
+    points = rng.uniform(0.0, 100.0, size=(2_000, 3))
+    graphs = [
+        GrowingNeuralGas(40, n_signals=30_000, random_state=3, error_decay=decay).fit(points)
+        for decay in ("lazy", "eager")
+    ]
+    lazy, eager = graphs
+    np.testing.assert_array_equal(lazy.edges_, eager.edges_)
+    np.testing.assert_allclose(lazy.nodes_, eager.nodes_, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(lazy.errors_, eager.errors_, rtol=1e-9)
