@@ -186,12 +186,14 @@ def calibrate_stereo(
 
 
 def pairs_from_session(
-    session_path: str | os.PathLike[str], camera0: str = "cam0", camera1: str = "cam1"
+    session: SessionReader | str | os.PathLike[str], camera0: str = "cam0", camera1: str = "cam1"
 ) -> dict[str, str]:
     """cam0 ambient frame file -> cam1 ambient frame file of the same sweep, in a session
-    (the names given by ``calibration.intrinsics.images_from_session``)."""
+    (the names given by ``calibration.intrinsics.images_from_session``); an open reader is
+    used as it is."""
+    reader = session if isinstance(session, SessionReader) else SessionReader(session)
     pairs = {}
-    for frames in SessionReader(session_path).sweeps().values():
+    for frames in reader.sweeps().values():
         ambient = {f.camera: f.file for f in frames if f.laser == -1}
         if camera0 in ambient and camera1 in ambient:
             pairs[ambient[camera0]] = ambient[camera1]

@@ -19,7 +19,7 @@ from calibration.handeye import calibrate_handeye
 from calibration.intrinsics import IntrinsicsResult, calibrate_intrinsics, images_from_folder
 from calibration.laser_planes import PlaneView, calibrate_laser_plane
 from calibration.rig import Rig, save_rig
-from calibration.stereo import calibrate_stereo
+from calibration.stereo import calibrate_stereo, pairs_from_session
 from calibration.targets import Board, ViewSet, board_pose, detect_views
 from drivers.session import FrameRecord, SessionReader
 from drivers.session_format import AMBIENT_LASER
@@ -128,15 +128,6 @@ class CalibrationData:
         views, sweeps = session_views(session, board)
         return cls(session, board, views, sweeps, fix_aspect_ratio)
 
-    def pairs(self, camera0: str, camera1: str) -> dict[str, str]:
-        """The two cameras' ambient frames of the same sweep: cam0 file -> cam1 file."""
-        return {
-            by_camera[camera0][AMBIENT_LASER].file: by_camera[camera1][AMBIENT_LASER].file
-            for by_camera in self.sweeps.values()
-            if AMBIENT_LASER in by_camera.get(camera0, {})
-            and AMBIENT_LASER in by_camera.get(camera1, {})
-        }
-
     def board_poses(self, rig: Rig) -> list[tuple[FrameRecord, int, np.ndarray]]:
         """Per view the board was found in: its ambient frame, the camera's index in ``rig``
         and T_cam_board (4x4, mm) through that camera's model."""
@@ -149,24 +140,26 @@ class CalibrationData:
                     poses.append((frame, k, board_pose(found[frame.file], camera)))
         return poses
 
-    def plane_views(self, rig: Rig, laser: int) -> list[PlaneView]:
-        """Every camera's frames of ``laser`` in sweeps whose ambient frame shows the board."""
-        views = []
+    def plane_views(self, rig: Rig) -> dict[int, list[PlaneView]]:
+        """Per laser, every camera's frames of it in sweeps whose ambient frame shows the
+        board; each board pose is solved and each ambient frame decoded once for all lasers."""
+        views: dict[int, list[PlaneView]] = {laser.id: [] for laser in rig.lasers}
         for ambient, k, T_cam_board in self.board_poses(rig):
-            frame = self.sweeps[ambient.sweep][ambient.camera].get(laser)
-            if frame is None:
-                continue
-            views.append(
-                PlaneView(
-                    name=frame.file,
-                    camera_index=k,
-                    camera=rig.cameras[k],
-                    T_sensor_cam=rig.T_sensor_cam[k],
-                    T_cam_board=T_cam_board,
-                    laser_image=self.session.read_image(frame),
-                    ambient_image=self.session.read_image(ambient),
-                )
-            )
+            background = self.session.read_image(ambient)
+            for laser, found in views.items():
+                frame = self.sweeps[ambient.sweep][ambient.camera].get(laser)
+                if frame is not None:
+                    found.append(
+                        PlaneView(
+                            name=frame.file,
+                            camera_index=k,
+                            camera=rig.cameras[k],
+                            T_sensor_cam=rig.T_sensor_cam[k],
+                            T_cam_board=T_cam_board,
+                            laser_image=self.session.read_image(frame),
+                            ambient_image=background,
+                        )
+                    )
         return views
 
 
@@ -218,7 +211,7 @@ def stereo_step(data: CalibrationData, rig: Rig, limits: GateLimits) -> tuple[Ri
         data.views[camera1.name],
         camera0,
         camera1,
-        pair_names=data.pairs(camera0.name, camera1.name),
+        pair_names=pairs_from_session(data.session, camera0.name, camera1.name),
     )
     gates = [
         Gate("stereo reprojection RMS", stereo.rms_px, limits.stereo_rms_px, "px"),
@@ -230,10 +223,11 @@ def stereo_step(data: CalibrationData, rig: Rig, limits: GateLimits) -> tuple[Ri
 
 def lasers_step(data: CalibrationData, rig: Rig, limits: GateLimits) -> tuple[Rig, list]:
     """Every laser's plane from its stripe on the board, both cameras' points together."""
+    views = data.plane_views(rig)
     planes = [
         calibrate_laser_plane(
             laser.id,
-            data.plane_views(rig, laser.id),
+            views[laser.id],
             board=data.board,
             orientation=rig.stripe_orientation,
         )
