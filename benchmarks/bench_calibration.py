@@ -11,12 +11,13 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from benchmarks.figures import Figure
-from calibration.intrinsics import calibrate_intrinsics
-from calibration.laser_planes import calibrate_laser_plane
-from calibration.rig import load_rig
-from calibration.targets import load_board
-from drivers.session import SessionReader
 from stripescan.calibrate import CalibrationData, calibrate
+from stripescan.calibration.intrinsics import calibrate_intrinsics
+from stripescan.calibration.laser_planes import calibrate_laser_plane
+from stripescan.calibration.rig import load_rig
+from stripescan.calibration.targets import load_board
+from stripescan.drivers.session import SessionReader
+from stripescan.triangulation.stripes import StripeSettings
 from tests.conftest import ROOT, SESSIONS, SHARED_DATA
 from tests.test_intrinsics import _left_views
 from tests.test_laser_planes import (
@@ -26,7 +27,6 @@ from tests.test_laser_planes import (
     plane_error,
 )
 from tests.test_stripes import FABSCAN_SETTINGS
-from triangulation.stripes import StripeSettings
 
 SESSION = SESSIONS / "calibration"
 OPENCV_RMS_PX, OPENCV_FX = 0.39259, 535.9157  # OpenCV's published left-camera calibration

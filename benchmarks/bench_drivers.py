@@ -16,9 +16,9 @@ from pathlib import Path
 import numpy as np
 
 from benchmarks.figures import Figure
-from drivers.board_emulator import BoardEmulator
-from drivers.laser_board import SerialLaserBoard
-from drivers.session import SessionReader, SessionWriter
+from stripescan.drivers.board_emulator import BoardEmulator
+from stripescan.drivers.laser_board import SerialLaserBoard
+from stripescan.drivers.session import SessionReader, SessionWriter
 from stripescan.rig_config import load_rig_config
 from stripescan.scan import scan
 

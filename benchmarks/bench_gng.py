@@ -27,7 +27,7 @@ import numpy as np
 
 from benchmarks import mdp_env
 from benchmarks.figures import Figure
-from modeling.gng import GrowingNeuralGas
+from stripescan.modeling.gng import GrowingNeuralGas
 
 PAPER_NODES = 250  # the paper's largest node count: the headline and the MDP comparison
 HEADLINE_SIGNALS = 400_000  # per pass

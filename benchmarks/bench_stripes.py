@@ -25,7 +25,8 @@ import cv2
 import numpy as np
 
 from benchmarks.figures import Figure
-from drivers.session import SessionReader
+from stripescan.drivers.session import SessionReader
+from stripescan.triangulation.stripes import METHODS, StripeSettings, extract_stripe
 from tests.conftest import SESSIONS
 from tests.synthetic_stripes import sweep_frames
 from tests.test_stripes import (
@@ -41,7 +42,6 @@ from tests.test_stripes import (
     fixture_scores,
     sweep_errors,
 )
-from triangulation.stripes import METHODS, StripeSettings, extract_stripe
 
 SNRS = (100.0, 40.0, 15.0)  # peak signal over noise: low, moderate, high noise
 BASELINE_FRAMES = 24  # the Python loop is slow; a share of the frames gives its time

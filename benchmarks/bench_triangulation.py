@@ -10,11 +10,11 @@ from __future__ import annotations
 import numpy as np
 
 from benchmarks.figures import Figure
-from drivers.session import SessionReader
+from stripescan.drivers.session import SessionReader
 from stripescan.triangulate import triangulate_session
+from stripescan.triangulation.voxels import compare_voxels
 from stripescan.truth import match_to_truth, read_true_stripes, read_true_voxels
 from tests.conftest import SESSIONS
-from triangulation.voxels import compare_voxels
 
 FIG10 = SESSIONS / "fig10"
 

@@ -16,7 +16,7 @@ import time
 import numpy as np
 
 from benchmarks.figures import Figure
-from triangulation.voxels import Lattice, VoxelGrid
+from stripescan.triangulation.voxels import Lattice, VoxelGrid
 
 POINTS = 2_000_000
 BATCH = 20_000

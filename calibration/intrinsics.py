@@ -14,7 +14,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from drivers.session import SessionReader
+from stripescan.drivers.session import SessionReader
 
 from .camera import CameraModel
 from .targets import Detection, ViewSet

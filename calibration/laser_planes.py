@@ -23,7 +23,7 @@ from typing import Protocol
 
 import numpy as np
 
-from triangulation.stripes import StripeSettings, extract_stripe
+from stripescan.triangulation.stripes import StripeSettings, extract_stripe
 
 from .camera import CameraModel
 from .rig import LaserPlane

@@ -32,7 +32,7 @@ import tty
 from dataclasses import dataclass
 from pathlib import Path
 
-from drivers import laser_protocol as lp
+from stripescan.drivers import laser_protocol as lp
 
 EVENT_LOG_HEADER = "t_s,mask,reason"
 _POLL_S = 0.002  # the serve loop's longest sleep: how late the watchdog and max-on may act, s

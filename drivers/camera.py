@@ -136,8 +136,8 @@ class Camera(ABC):
 
 
 CAMERA_BACKENDS: dict[str, str] = {
-    "v4l2": "drivers.v4l2_camera:V4L2Camera",
-    "playback": "drivers.playback_camera:PlaybackCamera",
+    "v4l2": "stripescan.drivers.v4l2_camera:V4L2Camera",
+    "playback": "stripescan.drivers.playback_camera:PlaybackCamera",
 }
 
 

@@ -24,7 +24,7 @@ from typing import Self
 
 import serial
 
-from drivers import laser_protocol as lp
+from stripescan.drivers import laser_protocol as lp
 
 try:
     import termios

@@ -12,7 +12,7 @@ import math
 import os
 from pathlib import Path
 
-from drivers.camera import (
+from stripescan.drivers.camera import (
     Camera,
     CameraConfigError,
     CameraError,
@@ -21,8 +21,8 @@ from drivers.camera import (
     PlaybackExhausted,
     PlaybackMismatch,
 )
-from drivers.session_format import CameraSpec, FrameRecord
-from drivers.session_reader import SessionReader
+from stripescan.drivers.session_format import CameraSpec, FrameRecord
+from stripescan.drivers.session_reader import SessionReader
 
 
 class PlaybackCamera(Camera):

@@ -21,7 +21,7 @@ import cv2
 import numpy as np
 import yaml
 
-from drivers.session_format import (
+from stripescan.drivers.session_format import (
     AMBIENT_LASER,
     CALIBRATION_DIR,
     FORMAT_VERSION,
@@ -39,7 +39,7 @@ from drivers.session_format import (
     is_positive_finite,
     pose_problem,
 )
-from drivers.session_reader import SessionReader
+from stripescan.drivers.session_reader import SessionReader
 
 # Sensor noise makes deflate's string matching useless: Huffman-only coding is smaller on these
 # images (85 KB against 98 KB for a noisy 640x480 stripe frame) and 30x faster (9 ms, not 270).

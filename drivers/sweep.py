@@ -12,11 +12,11 @@ import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 
-from drivers.camera import Camera, Frame
-from drivers.laser_board import LaserBoard
-from drivers.poses import Pose, PoseSource
-from drivers.session_format import AMBIENT_LASER
-from drivers.session_writer import SessionWriter
+from stripescan.drivers.camera import Camera, Frame
+from stripescan.drivers.laser_board import LaserBoard
+from stripescan.drivers.poses import Pose, PoseSource
+from stripescan.drivers.session_format import AMBIENT_LASER
+from stripescan.drivers.session_writer import SessionWriter
 
 
 @dataclass(frozen=True)

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import open3d as o3d
 
-from modeling.shapes import Shape, read_mesh
+from stripescan.modeling.shapes import Shape, read_mesh
 
 DEFAULT_THRESHOLD_VOXELS = 1.5
 """The default threshold in voxels: 1.5 voxels (15 mm at 10 mm voxels) takes in a surface's

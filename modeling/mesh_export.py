@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from triangulation.ply import _fsync_dir
+from stripescan.triangulation.ply import _fsync_dir
 
 _INT32 = np.iinfo(np.int32)
 

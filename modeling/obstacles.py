@@ -16,9 +16,9 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
-from modeling.gng import GrowingNeuralGas
-from modeling.model_error import ModelError, modelling_error
-from modeling.patches import complete_faces, model_graph
+from stripescan.modeling.gng import GrowingNeuralGas
+from stripescan.modeling.model_error import ModelError, modelling_error
+from stripescan.modeling.patches import complete_faces, model_graph
 
 
 @dataclass(frozen=True, eq=False)

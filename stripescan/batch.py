@@ -36,7 +36,7 @@ from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, TypeVar
 
-from drivers.session import SessionReader
+from stripescan.drivers.session import SessionReader
 from stripescan.replay import replay
 from stripescan.replay_config import ReplayConfig
 from stripescan.triangulate import (

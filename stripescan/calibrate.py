@@ -15,14 +15,18 @@ from pathlib import Path
 
 import numpy as np
 
-from calibration.handeye import calibrate_handeye
-from calibration.intrinsics import IntrinsicsResult, calibrate_intrinsics, images_from_folder
-from calibration.laser_planes import PlaneView, calibrate_laser_plane
-from calibration.rig import Rig, save_rig
-from calibration.stereo import calibrate_stereo, pairs_from_session
-from calibration.targets import Board, ViewSet, board_pose, detect_views
-from drivers.session import FrameRecord, SessionReader
-from drivers.session_format import AMBIENT_LASER
+from stripescan.calibration.handeye import calibrate_handeye
+from stripescan.calibration.intrinsics import (
+    IntrinsicsResult,
+    calibrate_intrinsics,
+    images_from_folder,
+)
+from stripescan.calibration.laser_planes import PlaneView, calibrate_laser_plane
+from stripescan.calibration.rig import Rig, save_rig
+from stripescan.calibration.stereo import calibrate_stereo, pairs_from_session
+from stripescan.calibration.targets import Board, ViewSet, board_pose, detect_views
+from stripescan.drivers.session import FrameRecord, SessionReader
+from stripescan.drivers.session_format import AMBIENT_LASER
 
 # OpenCV's classic chessboard detector with an 11x11 corner refinement: findChessboardCornersSB
 # reads the simulated boards' focal lengths 0.3 % long, this 0.03 %, and it reproduces OpenCV's

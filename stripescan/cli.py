@@ -42,7 +42,7 @@ def _simulate(args: argparse.Namespace) -> int:
 
 
 def _info(args: argparse.Namespace) -> int:
-    from drivers.session import SessionReader
+    from stripescan.drivers.session import SessionReader
 
     session = SessionReader(args.session)
     sweeps = session.sweeps()
@@ -63,8 +63,8 @@ def _info(args: argparse.Namespace) -> int:
 
 
 def _scan(args: argparse.Namespace) -> int:
-    from drivers.camera import CameraError
-    from drivers.laser_board import BoardError
+    from stripescan.drivers.camera import CameraError
+    from stripescan.drivers.laser_board import BoardError
     from stripescan.progress import ProgressBar
     from stripescan.rig_config import load_rig_config
     from stripescan.scan import Terminated, scan
@@ -105,7 +105,7 @@ def _scan(args: argparse.Namespace) -> int:
 
 def _scan_stopped(reason: str, out: Path, status: int) -> int:
     """Say why a scan stopped and what of the session is kept; return the exit status."""
-    from drivers.session import SessionFormatError, SessionReader
+    from stripescan.drivers.session import SessionFormatError, SessionReader
 
     try:
         kept = f"{out} keeps {len(SessionReader(out))} frames (complete it with --resume)"
@@ -118,9 +118,9 @@ def _scan_stopped(reason: str, out: Path, status: int) -> int:
 def _triangulate(args: argparse.Namespace) -> int:
     from stripescan.progress import ProgressBar
     from stripescan.triangulate import TriangulationSettings, triangulate_session
-    from triangulation.ply import write_points_ply, write_voxels_ply
-    from triangulation.stripes import StripeSettings
-    from triangulation.voxels import Lattice
+    from stripescan.triangulation.ply import write_points_ply, write_voxels_ply
+    from stripescan.triangulation.stripes import StripeSettings
+    from stripescan.triangulation.voxels import Lattice
 
     targets = [args.out / "points.ply", args.out / "voxels.ply"]
     existing = [str(path) for path in targets if path.exists()]
@@ -300,8 +300,8 @@ def _model(args: argparse.Namespace) -> int:
     )
     from stripescan.output_folder import staged_output
     from stripescan.progress import ProgressBar
+    from stripescan.triangulation.ply import read_ply_fields
     from stripescan.yaml_out import write_yaml
-    from triangulation.ply import read_ply_fields
 
     config = _replay_config(args)
     points, _ = read_ply_fields(args.voxels)
@@ -329,10 +329,10 @@ def _model(args: argparse.Namespace) -> int:
 
 
 def _calibrate(args: argparse.Namespace) -> int:
-    from calibration.rig import load_rig
-    from calibration.targets import load_board
-    from drivers.session import SessionReader
     from stripescan.calibrate import STEPS, CalibrationData, calibrate, write_rig
+    from stripescan.calibration.rig import load_rig
+    from stripescan.calibration.targets import load_board
+    from stripescan.drivers.session import SessionReader
 
     board = load_board(args.board)
     if args.images is not None:
@@ -397,8 +397,8 @@ def _capture_calibration_session(args: argparse.Namespace) -> Path:
 
 def _calibrate_folder(args: argparse.Namespace, board) -> int:
     """``calibrate intrinsics --images DIR --camera NAME``: one camera_info file."""
-    from calibration.camera_info import write_camera_info
     from stripescan.calibrate import folder_intrinsics
+    from stripescan.calibration.camera_info import write_camera_info
 
     if args.step != "intrinsics" or not args.camera:
         print("stripescan calibrate: --images takes the intrinsics step and --camera NAME",
@@ -424,14 +424,14 @@ def _calibrate_folder(args: argparse.Namespace, board) -> int:
 
 
 def _devices(args: argparse.Namespace) -> int:
-    from drivers.devices import describe_devices
+    from stripescan.drivers.devices import describe_devices
 
     print(describe_devices())
     return 0
 
 
 def _emulate_board(args: argparse.Namespace) -> int:
-    from drivers.board_emulator import BoardEmulator
+    from stripescan.drivers.board_emulator import BoardEmulator
 
     def terminate(signum: int, frame: object) -> None:
         raise KeyboardInterrupt

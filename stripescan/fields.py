@@ -13,8 +13,8 @@ from typing import Any, NoReturn
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from calibration.errors import CalibrationFileError, FieldChecker, child
-from calibration.transforms import pose_to_matrix
+from stripescan.calibration.errors import CalibrationFileError, FieldChecker, child
+from stripescan.calibration.transforms import pose_to_matrix
 
 _REQUIRED = object()
 

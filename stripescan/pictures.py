@@ -49,7 +49,7 @@ from matplotlib.patches import Patch
 from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection
 
 from stripescan import render_worker as worker
-from triangulation.voxels import Lattice
+from stripescan.triangulation.voxels import Lattice
 
 RendererName = Literal["open3d", "matplotlib"]
 RendererChoice = Literal["auto", "open3d", "matplotlib"]

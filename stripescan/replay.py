@@ -32,11 +32,11 @@ from typing import Any
 
 import numpy as np
 
-from calibration.rig import Rig, load_rig
-from drivers.session import SessionReader
-from drivers.session_format import AMBIENT_LASER
-from modeling.cad import CadModel
 from stripescan import __version__, pictures
+from stripescan.calibration.rig import Rig, load_rig
+from stripescan.drivers.session import SessionReader
+from stripescan.drivers.session_format import AMBIENT_LASER
+from stripescan.modeling.cad import CadModel
 from stripescan.modelling import (
     Modelling,
     error_table,
@@ -48,10 +48,10 @@ from stripescan.modelling import (
 from stripescan.output_folder import REPORT_YAML, check_output, session_fingerprint, staged_output
 from stripescan.replay_config import ReplayConfig
 from stripescan.triangulate import Triangulation, triangulate_session
+from stripescan.triangulation.ply import write_points_ply, write_voxels_ply
+from stripescan.triangulation.stripes import extract_stripe
+from stripescan.triangulation.voxels import Voxels
 from stripescan.yaml_out import plain, write_yaml
-from triangulation.ply import write_points_ply, write_voxels_ply
-from triangulation.stripes import extract_stripe
-from triangulation.voxels import Voxels
 
 REPORT_FORMAT_VERSION = 1
 REPORT_MD = "report.md"

@@ -32,11 +32,11 @@ from typing import Any
 
 import numpy as np
 
-from calibration.errors import load_yaml
-from modeling.cad import DEFAULT_THRESHOLD_VOXELS
-from modeling.density import DEFAULT_FLOOR, DEFAULT_NEIGHBOURS
-from modeling.gng import GrowingNeuralGas
+from stripescan.calibration.errors import load_yaml
 from stripescan.fields import FieldReader, SceneFileError
+from stripescan.modeling.cad import DEFAULT_THRESHOLD_VOXELS
+from stripescan.modeling.density import DEFAULT_FLOOR, DEFAULT_NEIGHBOURS
+from stripescan.modeling.gng import GrowingNeuralGas
 from stripescan.triangulate import TriangulationSettings
 from stripescan.yaml_out import dump_yaml, plain
 

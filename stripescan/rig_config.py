@@ -34,11 +34,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from calibration.errors import load_yaml
-from calibration.rig import Rig, load_rig
-from calibration.transforms import matrix_to_pose
-from drivers.poses import FixedPose, PoseLog, PoseSource
-from drivers.session_format import PIXEL_FORMATS
+from stripescan.calibration.errors import load_yaml
+from stripescan.calibration.rig import Rig, load_rig
+from stripescan.calibration.transforms import matrix_to_pose
+from stripescan.drivers.poses import FixedPose, PoseLog, PoseSource
+from stripescan.drivers.session_format import PIXEL_FORMATS
 from stripescan.fields import FieldReader
 
 RIG_FORMAT_VERSION = 1

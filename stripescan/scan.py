@@ -17,13 +17,13 @@ from contextlib import ExitStack
 from dataclasses import dataclass
 from pathlib import Path
 
-from calibration.rig import save_rig
-from drivers.camera import Camera, make_camera
-from drivers.laser_board import SerialLaserBoard
-from drivers.session import CameraSpec, SessionReader, SessionWriter
-from drivers.session_format import format_error
-from drivers.sweep import ScanRig
 from stripescan import __version__
+from stripescan.calibration.rig import save_rig
+from stripescan.drivers.camera import Camera, make_camera
+from stripescan.drivers.laser_board import SerialLaserBoard
+from stripescan.drivers.session import CameraSpec, SessionReader, SessionWriter
+from stripescan.drivers.session_format import format_error
+from stripescan.drivers.sweep import ScanRig
 from stripescan.rig_config import CameraConfig, RigConfig
 
 

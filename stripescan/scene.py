@@ -29,9 +29,9 @@ from typing import Any
 import numpy as np
 import yaml
 
-from calibration.transforms import pose_to_matrix
-from modeling.shapes import ROLES, SHAPE_KINDS, Shape
+from stripescan.calibration.transforms import pose_to_matrix
 from stripescan.fields import FieldReader, SceneFileError
+from stripescan.modeling.shapes import ROLES, SHAPE_KINDS, Shape
 
 SCENE_FORMAT_VERSION = 1
 

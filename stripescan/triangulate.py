@@ -17,23 +17,23 @@ from pathlib import Path
 
 import numpy as np
 
-from calibration.rig import Rig, load_rig
-from drivers.session import FrameRecord, SessionReader
-from drivers.session_format import AMBIENT_LASER, SessionFormatError
-from triangulation.consistency import (
+from stripescan.calibration.rig import Rig, load_rig
+from stripescan.drivers.session import FrameRecord, SessionReader
+from stripescan.drivers.session_format import AMBIENT_LASER, SessionFormatError
+from stripescan.triangulation.consistency import (
     ANGLE_TOLERANCE_DEG,
     CONTRADICTED,
     RANGE_TOLERANCE_MM,
     cross_check,
 )
-from triangulation.geometry import (
+from stripescan.triangulation.geometry import (
     MIN_INCIDENCE_DEG,
     PlaneInCamera,
     stripe_points,
     transform_points,
 )
-from triangulation.stripes import REJECT_NAMES, StripeSettings, extract_stripe
-from triangulation.voxels import Lattice, VoxelGrid
+from stripescan.triangulation.stripes import REJECT_NAMES, StripeSettings, extract_stripe
+from stripescan.triangulation.voxels import Lattice, VoxelGrid
 
 
 @dataclass(frozen=True)

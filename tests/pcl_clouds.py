@@ -6,9 +6,9 @@ from __future__ import annotations
 import numpy as np
 import open3d as o3d
 
-from calibration.laser_planes import fit_plane
+from stripescan.calibration.laser_planes import fit_plane
+from stripescan.triangulation.voxels import Lattice, VoxelGrid
 from tests.conftest import SHARED_DATA
-from triangulation.voxels import Lattice, VoxelGrid
 
 PCL = SHARED_DATA / "pcl_clouds"
 VOXEL_MM = 5.0  # a carton and a mug are small: 10 mm voxels leave the mug ~250 voxels

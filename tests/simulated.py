@@ -6,7 +6,7 @@ from pathlib import Path
 
 import yaml
 
-from drivers.session import SessionReader
+from stripescan.drivers.session import SessionReader
 from stripescan.scene import load_scene
 from stripescan.simulator.record import simulate
 from tests.conftest import SCENES

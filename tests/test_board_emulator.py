@@ -13,8 +13,8 @@ from pathlib import Path
 import pytest
 import serial
 
-from drivers import laser_protocol as lp
-from drivers.board_emulator import BoardEmulator, LaserEvent, read_event_log
+from stripescan.drivers import laser_protocol as lp
+from stripescan.drivers.board_emulator import BoardEmulator, LaserEvent, read_event_log
 
 ROOT = Path(__file__).resolve().parents[1]
 MARGIN_S = 0.06  # scheduling slack allowed on top of a period the board must keep

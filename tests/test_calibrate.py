@@ -9,13 +9,13 @@ import pytest
 import yaml
 from scipy.spatial.transform import Rotation
 
-from calibration.camera_info import read_camera_info
-from calibration.rig import load_rig
-from calibration.targets import load_board
-from drivers.board_emulator import BoardEmulator
-from drivers.session import SessionReader
 from stripescan.calibrate import CalibrationData, GateLimits, calibrate, write_rig
+from stripescan.calibration.camera_info import read_camera_info
+from stripescan.calibration.rig import load_rig
+from stripescan.calibration.targets import load_board
 from stripescan.cli import main
+from stripescan.drivers.board_emulator import BoardEmulator
+from stripescan.drivers.session import SessionReader
 from tests.conftest import ROOT, SESSIONS, SHARED_DATA
 
 SESSION = SESSIONS / "calibration"

@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from calibration.camera import DISTORTION_MODELS, CameraModel
+from stripescan.calibration.camera import DISTORTION_MODELS, CameraModel
 
 W, H = 640, 480
 

@@ -12,10 +12,14 @@ import yaml
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from calibration import camera_info
-from calibration.camera import DISTORTION_MODELS, CameraModel
-from calibration.camera_info import read_camera_info, write_camera_info, write_text_atomic
-from calibration.errors import CalibrationFileError
+from stripescan.calibration import camera_info
+from stripescan.calibration.camera import DISTORTION_MODELS, CameraModel
+from stripescan.calibration.camera_info import (
+    read_camera_info,
+    write_camera_info,
+    write_text_atomic,
+)
+from stripescan.calibration.errors import CalibrationFileError
 
 # Numbers whose YAML spelling is easy to get wrong: exponents ("1e-05" is a string to PyYAML),
 # values repr prints in 17 digits, a negative zero.

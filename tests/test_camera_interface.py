@@ -9,7 +9,7 @@ import sys
 import numpy as np
 import pytest
 
-from drivers.camera import (
+from stripescan.drivers.camera import (
     CAMERA_BACKENDS,
     Camera,
     CameraConfigError,
@@ -53,8 +53,8 @@ class Recorder(Camera):
 
 
 def test_backends_are_found_by_name():
-    from drivers.playback_camera import PlaybackCamera
-    from drivers.v4l2_camera import V4L2Camera
+    from stripescan.drivers.playback_camera import PlaybackCamera
+    from stripescan.drivers.v4l2_camera import V4L2Camera
 
     assert camera_class("v4l2") is V4L2Camera
     assert camera_class("playback") is PlaybackCamera
@@ -70,13 +70,13 @@ def test_an_unknown_backend_lists_the_choices():
 
 def test_backends_are_imported_only_when_asked_for():
     code = (
-        "import sys, drivers.camera as c\n"
-        "loaded = [m for m in ('cv2', 'drivers.v4l2_camera', 'drivers.playback_camera')"
-        " if m in sys.modules]\n"
+        "import sys, stripescan.drivers.camera as c\n"
+        "backends = ('stripescan.drivers.v4l2_camera', 'stripescan.drivers.playback_camera')\n"
+        "loaded = [m for m in ('cv2', *backends) if m in sys.modules]\n"
         "assert not loaded, loaded\n"
         "c.camera_class('playback')\n"
-        "assert 'drivers.playback_camera' in sys.modules\n"
-        "assert 'drivers.v4l2_camera' not in sys.modules\n"
+        "assert 'stripescan.drivers.playback_camera' in sys.modules\n"
+        "assert 'stripescan.drivers.v4l2_camera' not in sys.modules\n"
     )
     subprocess.run([sys.executable, "-c", code], cwd=ROOT, check=True)
 

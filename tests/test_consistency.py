@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from calibration.rig import LaserPlane
-from triangulation.consistency import (
+from stripescan.calibration.rig import LaserPlane
+from stripescan.triangulation.consistency import (
     CONFIRMED,
     CONTRADICTED,
     SEEN_ONCE,

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from modeling.density import mean_squared_plane_residual, plane_fit_density
+from stripescan.modeling.density import mean_squared_plane_residual, plane_fit_density
 
 SIDE_MM = 100.0
 STEP_MM = 5.0

@@ -10,7 +10,7 @@ from types import SimpleNamespace
 
 import pytest
 
-from drivers.devices import (
+from stripescan.drivers.devices import (
     VIDIOC_QUERYCAP,
     Capability,
     describe_devices,

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import yaml
 
-from drivers.session import SessionReader
+from stripescan.drivers.session import SessionReader
 from stripescan.scene import load_scene
 from stripescan.simulator.record import VOXELS_FILE, simulate
 from tests.conftest import ROOT, SCENES, SESSIONS

@@ -8,10 +8,10 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from calibration.camera import CameraModel
-from calibration.rig import LaserPlane
-from calibration.transforms import pose_to_matrix
-from triangulation.geometry import (
+from stripescan.calibration.camera import CameraModel
+from stripescan.calibration.rig import LaserPlane
+from stripescan.calibration.transforms import pose_to_matrix
+from stripescan.triangulation.geometry import (
     PlaneInCamera,
     intersect_rays,
     mm_per_px,

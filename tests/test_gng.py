@@ -7,8 +7,8 @@ import pytest
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from modeling import gng as gng_module
-from modeling.gng import GRID_FROM_NODES, GrowingNeuralGas
+from stripescan.modeling import gng as gng_module
+from stripescan.modeling.gng import GRID_FROM_NODES, GrowingNeuralGas
 
 
 def _two_clusters(n: int = 2000, gap_mm: float = 1000.0) -> np.ndarray:

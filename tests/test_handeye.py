@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from calibration.handeye import METHODS, calibrate_handeye, target_spread
-from calibration.transforms import invert, is_rigid, pose_to_matrix
+from stripescan.calibration.handeye import METHODS, calibrate_handeye, target_spread
+from stripescan.calibration.transforms import invert, is_rigid, pose_to_matrix
 from tests.test_laser_planes import calibration_session
 
 

@@ -13,7 +13,7 @@ import time
 
 import pytest
 
-from drivers.laser_board import SerialLaserBoard
+from stripescan.drivers.laser_board import SerialLaserBoard
 
 PORT = os.environ.get("STRIPESCAN_TEST_BOARD", "/dev/ttyACM0")
 DIALECT = os.environ.get("STRIPESCAN_TEST_DIALECT", "stripescan")

@@ -8,15 +8,15 @@ import cv2
 import numpy as np
 import pytest
 
-from calibration.camera import CameraModel
-from calibration.camera_info import read_camera_info
-from calibration.intrinsics import (
+from stripescan.calibration.camera import CameraModel
+from stripescan.calibration.camera_info import read_camera_info
+from stripescan.calibration.intrinsics import (
     calibrate_intrinsics,
     coverage,
     images_from_folder,
     images_from_session,
 )
-from calibration.targets import Board, Detection, ViewSet, detect_views, load_board
+from stripescan.calibration.targets import Board, Detection, ViewSet, detect_views, load_board
 from tests.conftest import ROOT, SESSIONS, SHARED_DATA
 
 OPENCV_STEREO = SHARED_DATA / "opencv_stereo"

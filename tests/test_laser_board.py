@@ -14,9 +14,9 @@ from pathlib import Path
 
 import pytest
 
-from drivers import laser_protocol as lp
-from drivers.board_emulator import BoardEmulator
-from drivers.laser_board import (
+from stripescan.drivers import laser_protocol as lp
+from stripescan.drivers.board_emulator import BoardEmulator
+from stripescan.drivers.laser_board import (
     DIALECTS,
     BoardDisconnected,
     BoardError,
@@ -331,7 +331,7 @@ def test_heartbeats_keep_a_laser_on_past_the_watchdog(
 
 HOST = """
 import sys, time
-from drivers.laser_board import SerialLaserBoard
+from stripescan.drivers.laser_board import SerialLaserBoard
 board = SerialLaserBoard(
     sys.argv[1], dialect=sys.argv[2], lasers=(0, 1), timeout_s=0.1, watchdog_ms=int(sys.argv[3])
 )

@@ -16,19 +16,20 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from calibration.camera import CameraModel
-from calibration.laser_planes import (
+from stripescan.calibration.camera import CameraModel
+from stripescan.calibration.laser_planes import (
     PlaneView,
     board_extent_mm,
     calibrate_laser_plane,
     fit_plane,
     stripe_points_on_board,
 )
-from calibration.rig import LaserPlane, Rig, load_rig
-from calibration.targets import Board, board_pose, detect
-from calibration.transforms import invert, pose_to_matrix
-from drivers.session import SessionReader
+from stripescan.calibration.rig import LaserPlane, Rig, load_rig
+from stripescan.calibration.targets import Board, board_pose, detect
+from stripescan.calibration.transforms import invert, pose_to_matrix
+from stripescan.drivers.session import SessionReader
 from stripescan.scene import load_scene
+from stripescan.triangulation.stripes import StripeSettings
 from tests.conftest import SESSIONS
 from tests.test_stripes import (
     FABSCAN,
@@ -38,7 +39,6 @@ from tests.test_stripes import (
     needs_fabscan,
     red_laser_difference,
 )
-from triangulation.stripes import StripeSettings
 
 CALIBRATION = SESSIONS / "calibration"
 SIM_BOARD = Board("chessboard", (12, 8), 28.0)

@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from drivers import laser_protocol as lp
+from stripescan.drivers import laser_protocol as lp
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "protocol.md"
 

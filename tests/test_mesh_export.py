@@ -7,8 +7,8 @@ import numpy as np
 import open3d as o3d
 import pytest
 
-from modeling.mesh_export import write_model_mesh, write_obstacle_meshes
-from triangulation.ply import read_ply_fields
+from stripescan.modeling.mesh_export import write_model_mesh, write_obstacle_meshes
+from stripescan.triangulation.ply import read_ply_fields
 
 # Two obstacles: a tetrahedron (nodes 0, 2, 3, 5) and a square of two triangles (1, 4, 6, 7),
 # and node 8 left out; positions far from the origin, in mm.

@@ -7,7 +7,7 @@ import open3d as o3d
 import pytest
 from scipy.spatial.transform import Rotation
 
-from modeling.model_error import (
+from stripescan.modeling.model_error import (
     mesh_distances_mm,
     modelling_error,
     patch_plane_distances_mm,

@@ -7,7 +7,7 @@ import pytest
 import yaml
 from scipy.spatial.transform import Rotation
 
-from modeling.obstacles import describe_obstacles, model_obstacles
+from stripescan.modeling.obstacles import describe_obstacles, model_obstacles
 
 
 def _box_points(n: int, size_mm: tuple[float, float, float], seed: int) -> np.ndarray:

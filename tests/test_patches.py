@@ -8,8 +8,8 @@ import pytest
 from scipy.spatial import Delaunay
 from scipy.spatial.transform import Rotation
 
-from modeling.gng import GrowingNeuralGas
-from modeling.patches import complete_faces, model_graph
+from stripescan.modeling.gng import GrowingNeuralGas
+from stripescan.modeling.patches import complete_faces, model_graph
 
 
 def test_components_are_clusters_and_triangles_are_patches():

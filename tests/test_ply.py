@@ -7,8 +7,8 @@ import numpy as np
 import open3d as o3d
 import pytest
 
-from triangulation.ply import read_ply_fields, write_points_ply, write_voxels_ply
-from triangulation.voxels import VoxelGrid
+from stripescan.triangulation.ply import read_ply_fields, write_points_ply, write_voxels_ply
+from stripescan.triangulation.voxels import VoxelGrid
 
 
 def _header(path) -> list[str]:

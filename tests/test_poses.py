@@ -8,8 +8,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from drivers.poses import FixedPose, PoseLog, PoseOutOfRange
-from drivers.session import SessionFormatError, SessionReader
+from stripescan.drivers.poses import FixedPose, PoseLog, PoseOutOfRange
+from stripescan.drivers.session import SessionFormatError, SessionReader
 from tests.conftest import SESSIONS
 
 IDENTITY = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)

@@ -9,16 +9,16 @@ import numpy as np
 import pytest
 import yaml
 
-from drivers.session import SessionReader
 from stripescan.cli import main
+from stripescan.drivers.session import SessionReader
 from stripescan.pictures import PAPER_ERROR_MM
 from stripescan.replay import replay
 from stripescan.replay_config import ModelSettings, PictureSettings, ReplayConfig
 from stripescan.scene import load_scene
 from stripescan.simulator.record import simulate
+from stripescan.triangulation.ply import read_ply_fields
 from tests.conftest import SESSIONS
 from tests.simulated import short_scene
-from triangulation.ply import read_ply_fields
 
 FIG10 = SESSIONS / "fig10"
 NO_PICTURES = ReplayConfig(pictures=PictureSettings("none"))

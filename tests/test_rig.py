@@ -11,10 +11,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from calibration.camera import CameraModel
-from calibration.errors import CalibrationFileError
-from calibration.rig import LaserPlane, Rig, load_rig, save_rig
-from calibration.transforms import invert, is_rigid, matrix_to_pose, pose_to_matrix
+from stripescan.calibration.camera import CameraModel
+from stripescan.calibration.errors import CalibrationFileError
+from stripescan.calibration.rig import LaserPlane, Rig, load_rig, save_rig
+from stripescan.calibration.transforms import invert, is_rigid, matrix_to_pose, pose_to_matrix
 
 # --- transforms ------------------------------------------------------------------------------
 

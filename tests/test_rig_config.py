@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from calibration.errors import CalibrationFileError
+from stripescan.calibration.errors import CalibrationFileError
 from stripescan.rig_config import load_rig_config
 from tests.conftest import ROOT
 

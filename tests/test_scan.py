@@ -15,10 +15,10 @@ from pathlib import Path
 import pytest
 import yaml
 
-from drivers.board_emulator import BoardEmulator
-from drivers.laser_board import SerialLaserBoard
-from drivers.session import SessionReader
 from stripescan.cli import main
+from stripescan.drivers.board_emulator import BoardEmulator
+from stripescan.drivers.laser_board import SerialLaserBoard
+from stripescan.drivers.session import SessionReader
 from tests.conftest import ROOT, SESSIONS
 
 FIXTURE = SESSIONS / "fig10"

@@ -7,7 +7,7 @@ import numpy as np
 import open3d as o3d
 import yaml
 
-from drivers.session import SessionReader
+from stripescan.drivers.session import SessionReader
 from stripescan.scene import load_scene
 from stripescan.simulator.record import simulate
 from tests.conftest import SCENES

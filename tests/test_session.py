@@ -20,7 +20,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from drivers.session import (
+from stripescan.drivers.session import (
     FORMAT_VERSION,
     CameraSpec,
     FrameRecord,
@@ -502,7 +502,7 @@ def test_missing_image_of_a_middle_row_is_reported_and_refused_when_read(tmp_pat
 WRITER_SCRIPT = """
 import os, sys
 import numpy as np
-from drivers.session import CameraSpec, SessionWriter
+from stripescan.drivers.session import CameraSpec, SessionWriter
 
 writer = SessionWriter(sys.argv[1], rig_name="kill", cameras=[CameraSpec("cam0", 320, 240)],
                        lasers=[0])

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 import yaml
 
-from calibration.rig import load_rig
-from calibration.transforms import invert
-from drivers.session import SessionReader
+from stripescan.calibration.rig import load_rig
+from stripescan.calibration.transforms import invert
+from stripescan.drivers.session import SessionReader
 from stripescan.fields import SceneFileError
 from stripescan.scene import load_scene
 from stripescan.simulator.record import STRIPES_FILE, VOXELS_FILE, simulate

@@ -6,12 +6,16 @@ import cv2
 import numpy as np
 import pytest
 
-from calibration.camera import CameraModel
-from calibration.intrinsics import calibrate_intrinsics, images_from_folder, images_from_session
-from calibration.rig import load_rig
-from calibration.stereo import calibrate_stereo, pairs_from_session
-from calibration.targets import Board, Detection, ViewSet, detect_views, load_board
-from calibration.transforms import invert
+from stripescan.calibration.camera import CameraModel
+from stripescan.calibration.intrinsics import (
+    calibrate_intrinsics,
+    images_from_folder,
+    images_from_session,
+)
+from stripescan.calibration.rig import load_rig
+from stripescan.calibration.stereo import calibrate_stereo, pairs_from_session
+from stripescan.calibration.targets import Board, Detection, ViewSet, detect_views, load_board
+from stripescan.calibration.transforms import invert
 from tests.conftest import ROOT, SESSIONS, SHARED_DATA
 
 OPENCV_STEREO = SHARED_DATA / "opencv_stereo"

@@ -13,11 +13,8 @@ from hypothesis import given
 from hypothesis import settings as hypothesis_settings
 from hypothesis import strategies as st
 
-from drivers.session import SessionReader
-from tests.conftest import SESSIONS, SHARED_DATA
-from tests.synthetic_stripes import SyntheticStripe, render_stripe, sweep_frames
-from tests.test_simulator import read_truth
-from triangulation.stripes import (
+from stripescan.drivers.session import SessionReader
+from stripescan.triangulation.stripes import (
     METHODS,
     REJECT_AMBIGUOUS,
     REJECT_BAD_FIT,
@@ -31,6 +28,9 @@ from triangulation.stripes import (
     extract_stripe,
     noise_sigma,
 )
+from tests.conftest import SESSIONS, SHARED_DATA
+from tests.synthetic_stripes import SyntheticStripe, render_stripe, sweep_frames
+from tests.test_simulator import read_truth
 
 NARROW_PX = (0.8, 1.0, 1.2)  # stripe sigmas where three pixels carry the profile
 WIDE_PX = (1.6, 2.0, 2.5, 3.0)

@@ -6,10 +6,10 @@ import cv2
 import numpy as np
 import pytest
 
-from calibration.camera import CameraModel
-from calibration.errors import CalibrationFileError
-from calibration.rig import load_rig
-from calibration.targets import (
+from stripescan.calibration.camera import CameraModel
+from stripescan.calibration.errors import CalibrationFileError
+from stripescan.calibration.rig import load_rig
+from stripescan.calibration.targets import (
     Board,
     Detection,
     board_pose,
@@ -17,7 +17,7 @@ from calibration.targets import (
     detect_views,
     load_board,
 )
-from drivers.session import SessionReader
+from stripescan.drivers.session import SessionReader
 from tests.conftest import ROOT, SESSIONS
 
 BOARDS = ROOT / "fixtures" / "boards"

@@ -5,14 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from calibration.rig import load_rig
+from stripescan.calibration.rig import load_rig
 from stripescan.cli import main
 from stripescan.triangulate import triangulate_session
+from stripescan.triangulation.geometry import PlaneInCamera, mm_per_px
+from stripescan.triangulation.ply import read_ply_fields
+from stripescan.triangulation.voxels import compare_voxels
 from stripescan.truth import match_to_truth, read_true_stripes, read_true_voxels
 from tests.conftest import SESSIONS
-from triangulation.geometry import PlaneInCamera, mm_per_px
-from triangulation.ply import read_ply_fields
-from triangulation.voxels import compare_voxels
 
 FIG10 = SESSIONS / "fig10"
 
@@ -99,7 +99,7 @@ def test_unreadable_frames_are_skipped_and_reported(fig10, tmp_path):
     triangulated as before, and each skipped frame is reported with its file and why."""
     import shutil
 
-    from drivers.session import SessionReader
+    from stripescan.drivers.session import SessionReader
 
     session = tmp_path / "fig10"
     shutil.copytree(FIG10, session)

@@ -11,7 +11,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-from triangulation.voxels import (
+from stripescan.triangulation.voxels import (
     INDEX_MAX,
     INDEX_MIN,
     Lattice,

@@ -13,8 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from calibration.camera import CameraModel
-from calibration.rig import LaserPlane
+from stripescan.calibration.camera import CameraModel
+from stripescan.calibration.rig import LaserPlane
 
 # Rays closer than this to the laser plane's direction meet it at a point whose depth is
 # too sensitive to the centre to use: at 2°, a 0.1 px error moves it ~29x as far as head-on.

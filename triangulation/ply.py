@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 import open3d as o3d
 
-from triangulation.voxels import Voxels
+from stripescan.triangulation.voxels import Voxels
 
 # Open3D reads these PLY properties (and writes these attribute names) as positions, normals
 # and colours, so a field of that name would not come back as itself.

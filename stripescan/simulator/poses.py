@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from calibration.transforms import invert
+from stripescan.calibration.transforms import invert
 from stripescan.fields import FieldReader
 
 

@@ -13,9 +13,9 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from calibration.rig import save_rig
-from calibration.transforms import matrix_to_pose
-from drivers.session import CameraSpec, SessionWriter
+from stripescan.calibration.rig import save_rig
+from stripescan.calibration.transforms import matrix_to_pose
+from stripescan.drivers.session import CameraSpec, SessionWriter
 from stripescan.scene import Scene
 from stripescan.simulator.imaging import read_imaging
 from stripescan.simulator.poses import scan_path

@@ -13,8 +13,8 @@ from dataclasses import dataclass
 import numpy as np
 import open3d as o3d
 
-from calibration.camera import CameraModel
-from modeling.shapes import raycasting_scene
+from stripescan.calibration.camera import CameraModel
+from stripescan.modeling.shapes import raycasting_scene
 from stripescan.scene import Scene
 from stripescan.simulator.imaging import Imaging
 from stripescan.simulator.rig_model import LaserProjector, SimRig

@@ -14,8 +14,8 @@ from typing import Any
 
 import numpy as np
 
-from calibration.camera import CameraModel
-from calibration.rig import LaserPlane, Rig
+from stripescan.calibration.camera import CameraModel
+from stripescan.calibration.rig import LaserPlane, Rig
 from stripescan.fields import FieldReader
 from stripescan.simulator.poses import look_at
 
