@@ -13,6 +13,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
+from stripescan.utils.validation import FieldError, is_int
+
 #: Number of distortion coefficients per model, in the order of OpenCV and ROS:
 #: plumb_bob [k1, k2, p1, p2, k3]; rational_polynomial [k1, k2, p1, p2, k3, k4, k5, k6].
 DISTORTION_MODELS: dict[str, int] = {"plumb_bob": 5, "rational_polynomial": 8}
@@ -41,9 +43,9 @@ def _frozen_array(field: str, value: ArrayLike) -> np.ndarray:
     try:
         array = np.array(value, dtype=np.float64)
     except (TypeError, ValueError) as exc:
-        raise ValueError(f"{field}: expected an array of numbers, got {value!r}") from exc
+        raise FieldError(field, "an array of numbers", value) from exc
     if not np.all(np.isfinite(array)):
-        raise ValueError(f"{field}: expected finite numbers, got {array.tolist()}")
+        raise FieldError(field, "finite numbers", array.tolist())
     array.flags.writeable = False
     return array
 
@@ -95,34 +97,33 @@ class CameraModel:
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name:
-            raise ValueError(f"name: expected a non-empty string, got {self.name!r}")
+            raise FieldError("name", "a non-empty string", self.name)
         for field in ("width", "height"):
             value = getattr(self, field)
-            if isinstance(value, bool) or not isinstance(value, int | np.integer) or value <= 0:
-                raise ValueError(f"{field}: expected a positive integer, got {value!r}")
+            if not is_int(value) or value < 1:
+                raise FieldError(field, "an integer >= 1", value)
             object.__setattr__(self, field, int(value))
         if self.distortion_model not in DISTORTION_MODELS:
-            raise ValueError(
-                f"distortion_model: expected one of {', '.join(DISTORTION_MODELS)}, "
-                f"got {self.distortion_model!r}"
+            raise FieldError(
+                "distortion_model", f"one of {', '.join(DISTORTION_MODELS)}", self.distortion_model
             )
         K = _frozen_array("K", self.K)
+        pinhole = "a pinhole matrix [[fx, 0, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0"
         if K.shape != (3, 3):
-            raise ValueError(f"K: expected shape (3, 3), got {K.shape}")
+            raise FieldError("K", pinhole, f"shape {K.shape}")
         if K[2].tolist() != [0.0, 0.0, 1.0]:
-            raise ValueError(f"K: expected last row [0, 0, 1], got {K[2].tolist()}")
+            raise FieldError("K", pinhole, f"last row {K[2].tolist()}")
         if K[0, 1] != 0.0 or K[1, 0] != 0.0:
-            raise ValueError(f"K: expected K[0,1] = K[1,0] = 0 (no skew), got {K.tolist()}")
+            raise FieldError("K", f"{pinhole} (no skew)", f"K[0,1] {K[0, 1]}, K[1,0] {K[1, 0]}")
         if not (K[0, 0] > 0.0 and K[1, 1] > 0.0):
-            raise ValueError(f"K: expected positive fx, fy, got {K[0, 0]}, {K[1, 1]}")
+            raise FieldError("K", pinhole, f"fx {K[0, 0]}, fy {K[1, 1]}")
         dist = _frozen_array("dist", self.dist)
         if dist.ndim == 2 and 1 in dist.shape:
             dist = dist.reshape(-1)
         count = DISTORTION_MODELS[self.distortion_model]
         if dist.shape != (count,):
-            raise ValueError(
-                f"dist: expected {count} coefficients for {self.distortion_model}, "
-                f"got shape {dist.shape}"
+            raise FieldError(
+                "dist", f"{count} coefficients for {self.distortion_model}", f"shape {dist.shape}"
             )
         object.__setattr__(self, "K", K)
         object.__setattr__(self, "dist", dist)

@@ -17,47 +17,25 @@ The written form is read by ``yaml.safe_load`` and by OpenCV's ``cv2.FileStorage
 
 from __future__ import annotations
 
-import contextlib
 import os
-import tempfile
-from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
+
+from stripescan.utils.yaml_fields import FieldReader
+from stripescan.utils.yaml_text import write_yaml
 
 from .camera import DISTORTION_MODELS, CameraModel
-from .errors import CalibrationFileError, FieldChecker, child, load_yaml
 
-_REQUIRED_KEYS = (
-    "image_width",
-    "image_height",
-    "camera_name",
-    "camera_matrix",
-    "distortion_model",
-    "distortion_coefficients",
-    "rectification_matrix",
-    "projection_matrix",
-)
-
-
-def write_text_atomic(path: str | os.PathLike[str], text: str) -> None:
-    """Write ``text`` (UTF-8) to ``path`` so that a reader sees the old file or the new one,
-    never a part: write a temporary file in the same folder, then rename it over ``path``."""
-    path = Path(path)
-    fd, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        # mkstemp makes the file private (0600); calibration files are meant to be shared.
-        os.fchmod(fd, 0o644)
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as file:
-            file.write(text)
-            file.flush()
-            os.fsync(file.fileno())
-        os.replace(temporary, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(temporary)
-        raise
+# Where each CameraModel argument is in the file, for its refusals.
+_FIELDS = {
+    "name": "camera_name",
+    "width": "image_width",
+    "height": "image_height",
+    "K": "camera_matrix.data",
+    "dist": "distortion_coefficients.data",
+    "distortion_model": "distortion_model",
+}
 
 
 def _matrix_node(matrix: np.ndarray) -> dict[str, Any]:
@@ -67,7 +45,7 @@ def _matrix_node(matrix: np.ndarray) -> dict[str, Any]:
 
 
 def write_camera_info(camera: CameraModel, path: str | os.PathLike[str]) -> None:
-    """Write ``camera`` to ``path`` as a ROS camera_info YAML file, atomically."""
+    """Write ``camera`` to ``path`` as a ROS camera_info YAML file, whole or not at all."""
     document = {
         "image_width": camera.width,
         "image_height": camera.height,
@@ -78,58 +56,36 @@ def write_camera_info(camera: CameraModel, path: str | os.PathLike[str]) -> None
         "rectification_matrix": _matrix_node(np.eye(3)),
         "projection_matrix": _matrix_node(np.hstack([camera.K, np.zeros((3, 1))])),
     }
-    # default_flow_style=None writes lists of numbers in flow style and the rest in block
-    # style (see the module docstring); an unbounded width keeps each list on one line.
-    text = yaml.safe_dump(document, sort_keys=False, default_flow_style=None, width=float("inf"))
-    write_text_atomic(path, text)
+    write_yaml(path, document)
 
 
-def _read_matrix(
-    check: FieldChecker, field: str, value: Any, rows: int, cols: int, why: str = ""
-) -> np.ndarray:
-    """The (rows, cols) matrix of a ROS matrix node at ``field``; ``why`` explains the size."""
-    node = check.mapping(field, value, required=("rows", "cols", "data"), optional=("dt",))
-    for key, size in (("rows", rows), ("cols", cols)):
-        if check.integer(child(field, key), node[key]) != size:
-            check.fail(child(field, key), f"{size}{why}", got=repr(node[key]))
-    if "dt" in node and node["dt"] != "d":
-        check.fail(child(field, "dt"), "'d' (float64, as OpenCV writes it)", got=repr(node["dt"]))
-    return check.numbers(child(field, "data"), node["data"], (rows * cols,)).reshape(rows, cols)
+def _read_matrix(top: FieldReader, key: str, rows: int, cols: int, why: str = "") -> np.ndarray:
+    """The (rows, cols) matrix of the ROS matrix node at ``key``; ``why`` explains the size."""
+    node = top.child(key, ("rows", "cols", "data", "dt"))
+    for side, size in (("rows", rows), ("cols", cols)):
+        if node.integer(side) != size:
+            node.fail(side, f"{size}{why}", repr(node.data[side]))
+    if node.has("dt") and node.data["dt"] != "d":
+        node.fail("dt", "'d' (float64, as OpenCV writes it)", repr(node.data["dt"]))
+    return node.numbers("data", (rows * cols,)).reshape(rows, cols)
 
 
 def read_camera_info(path: str | os.PathLike[str]) -> CameraModel:
     """Read a ROS camera_info YAML file into a CameraModel.
 
-    Every field that ROS writes is required and checked; a problem raises CalibrationFileError
-    naming the file and the field. Keys that ROS does not write are ignored, as ROS readers do.
+    Every field that ROS writes is required and checked; a problem raises FieldError naming
+    the file and the field. Keys that ROS does not write are ignored, as ROS readers do.
     """
-    check = FieldChecker(path)
-    document = check.mapping("", load_yaml(path), required=_REQUIRED_KEYS, allow_unknown=True)
-    width = check.integer("image_width", document["image_width"], minimum=1)
-    height = check.integer("image_height", document["image_height"], minimum=1)
-    name = check.string("camera_name", document["camera_name"])
-    model = document["distortion_model"]
-    if model not in DISTORTION_MODELS:
-        check.fail("distortion_model", f"one of {', '.join(DISTORTION_MODELS)}", got=repr(model))
-    K = _read_matrix(check, "camera_matrix", document["camera_matrix"], 3, 3)
-    count = DISTORTION_MODELS[model]
+    top = FieldReader.load(path)
+    width = top.integer("image_width")
+    height = top.integer("image_height")
+    name = top.text("camera_name")
+    model = top.choice("distortion_model", tuple(DISTORTION_MODELS))
+    K = _read_matrix(top, "camera_matrix", 3, 3)
     dist = _read_matrix(
-        check,
-        "distortion_coefficients",
-        document["distortion_coefficients"],
-        1,
-        count,
-        why=f" for {model}",
+        top, "distortion_coefficients", 1, DISTORTION_MODELS[model], why=f" for {model}"
     )
-    _read_matrix(check, "rectification_matrix", document["rectification_matrix"], 3, 3)
-    _read_matrix(check, "projection_matrix", document["projection_matrix"], 3, 4)
-    try:
-        return CameraModel(name, width, height, K, dist.ravel(), model)
-    except ValueError as exc:
-        # Every other field is checked above, so what is left is the content of K.
-        raise CalibrationFileError(
-            path,
-            "camera_matrix.data",
-            "a pinhole matrix [fx, 0, cx, 0, fy, cy, 0, 0, 1] with fx, fy > 0",
-            got=f"{K.ravel().tolist()} ({exc})",
-        ) from exc
+    _read_matrix(top, "rectification_matrix", 3, 3)
+    _read_matrix(top, "projection_matrix", 3, 4)
+    return top.build(None, CameraModel, _FIELDS, name=name, width=width, height=height, K=K,
+                     dist=dist.ravel(), distortion_model=model)  # fmt: skip

@@ -24,6 +24,7 @@ from typing import Protocol
 import numpy as np
 
 from stripescan.triangulation.stripes import StripeSettings, extract_stripe
+from stripescan.utils.transforms import transform_points
 
 from .camera import CameraModel
 from .rig import LaserPlane
@@ -93,10 +94,6 @@ class LaserPlaneResult:
     views: tuple[str, ...]
 
 
-def _transform(T: np.ndarray, points: np.ndarray) -> np.ndarray:
-    return points @ T[:3, :3].T + T[:3, 3]
-
-
 def board_extent_mm(board: BoardLike) -> tuple[float, float, float, float]:
     """(x_min, x_max, y_min, y_max) in the board frame (mm) of the printed pattern: the inner
     corners' rectangle grown by one square on each side, the outer squares' edges. Points
@@ -144,7 +141,7 @@ def stripe_points_on_board(
     points = rays[usable] * scale[usable, None]
     if board is not None:
         x_min, x_max, y_min, y_max = board_extent_mm(board)
-        local = _transform(np.linalg.inv(T_cam_board), points)
+        local = transform_points(np.linalg.inv(T_cam_board), points)
         inside = (
             (local[:, 0] >= x_min)
             & (local[:, 0] <= x_max)
@@ -252,7 +249,7 @@ def calibrate_laser_plane(
             continue
         T_sensor_board = view.T_sensor_cam @ view.T_cam_board
         board_normals.append(T_sensor_board[:3, 2])
-        clouds.append(_transform(view.T_sensor_cam, points))
+        clouds.append(transform_points(view.T_sensor_cam, points))
         cameras.extend([view.camera_index] * len(points))
         names.append(view.name)
     spread = _angle_spread_deg(board_normals)

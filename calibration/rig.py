@@ -21,65 +21,42 @@ pose may instead be given as ``matrix``, a 4x4 list of rows)::
 
 from __future__ import annotations
 
-import numbers
 import os
 import re
-from collections.abc import Hashable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
-import yaml
 from numpy.typing import ArrayLike
 
+from stripescan.utils.transforms import (
+    RIGID_EXPECTED,
+    UNIT_TOLERANCE,
+    is_rigid,
+    matrix_to_pose,
+)
+from stripescan.utils.validation import FieldError, is_finite_real, is_int
+from stripescan.utils.yaml_fields import FieldReader
+from stripescan.utils.yaml_text import write_yaml
+
 from .camera import CameraModel
-from .camera_info import read_camera_info, write_camera_info, write_text_atomic
-from .errors import FieldChecker, child, load_yaml
-from .transforms import is_rigid, matrix_to_pose, pose_to_matrix, rigidity_residuals
+from .camera_info import read_camera_info, write_camera_info
 
 FORMAT_VERSION = 1
 STRIPE_ORIENTATIONS = ("vertical", "horizontal")
-UNIT_TOLERANCE = 1e-6
-RIGID_TOLERANCE = 1e-6
 
 # save_rig writes each camera to "<name>.yaml" beside rig.yaml, so a name must be a plain file
 # name: no separators, no leading dot (hidden files, "..").
 _FILE_SAFE_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]*")
-_POSE_KEYS = ("position_mm", "quaternion_xyzw", "matrix")
-_RIGID_EXPECTED = (
-    f"a rigid transform (R^T R = I within {RIGID_TOLERANCE:g}, det R = +1, last row 0 0 0 1)"
-)
-
-
-def _is_unit(vector: np.ndarray) -> bool:
-    return abs(float(np.linalg.norm(vector)) - 1.0) <= UNIT_TOLERANCE
-
-
-def _require_unit(check: FieldChecker, field: str, vector: np.ndarray, what: str) -> None:
-    """Fail ``field`` unless ``vector`` has unit norm."""
-    if not _is_unit(vector):
-        check.fail(
-            field,
-            f"{what} (norm 1 ± {UNIT_TOLERANCE:g})",
-            got=f"norm {np.linalg.norm(vector):.9g}",
-        )
-
-
-def _first_duplicate(items: Iterable[Hashable]) -> Hashable | None:
-    seen: set[Hashable] = set()
-    for item in items:
-        if item in seen:
-            return item
-        seen.add(item)
-    return None
+_FILE_SAFE_EXPECTED = "a name usable in file names (letters, digits, _ . -; not first . or -)"
+_TOP_KEYS = ("format_version", "name", "cameras", "lasers", "T_flange_sensor", "stripe_orientation")
 
 
 def _frozen_transform(field: str, T: ArrayLike) -> np.ndarray:
     """A read-only float64 copy of a rigid 4x4 transform."""
     T = np.array(T, dtype=np.float64)
-    if not is_rigid(T, RIGID_TOLERANCE):
-        raise ValueError(f"{field}: expected {_RIGID_EXPECTED}, got {T.tolist()}")
+    if not is_rigid(T):
+        raise FieldError(field, RIGID_EXPECTED, T.tolist())
     T.flags.writeable = False
     return T
 
@@ -95,18 +72,18 @@ class LaserPlane:
     offset_mm: float
 
     def __post_init__(self) -> None:
-        if isinstance(self.id, bool) or not isinstance(self.id, int | np.integer) or self.id < 0:
-            raise ValueError(f"id: expected an integer >= 0, got {self.id!r}")
+        if not is_int(self.id) or self.id < 0:
+            raise FieldError("id", "an integer >= 0", self.id)
         normal = np.array(self.normal, dtype=np.float64)
-        if normal.shape != (3,) or not np.all(np.isfinite(normal)) or not _is_unit(normal):
-            raise ValueError(
-                f"normal: expected a finite unit (3,) vector (norm 1 ± {UNIT_TOLERANCE:g}), "
-                f"got {normal.tolist()}"
+        if normal.shape != (3,) or not np.all(np.isfinite(normal)):
+            raise FieldError("normal", "a finite (3,) vector", normal.tolist())
+        norm = float(np.linalg.norm(normal))
+        if abs(norm - 1.0) > UNIT_TOLERANCE:
+            raise FieldError(
+                "normal", f"a unit vector (norm 1 ± {UNIT_TOLERANCE:g})", f"norm {norm:.9g}"
             )
-        offset = self.offset_mm
-        is_number = isinstance(offset, numbers.Real) and not isinstance(offset, bool)
-        if not (is_number and np.isfinite(offset)):
-            raise ValueError(f"offset_mm: expected a finite number, got {offset!r}")
+        if not is_finite_real(self.offset_mm):
+            raise FieldError("offset_mm", "a finite number", self.offset_mm)
         normal.flags.writeable = False
         object.__setattr__(self, "id", int(self.id))
         object.__setattr__(self, "normal", normal)
@@ -141,33 +118,37 @@ class Rig:
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name:
-            raise ValueError(f"name: expected a non-empty string, got {self.name!r}")
+            raise FieldError("name", "a non-empty string", self.name)
         cameras = tuple(self.cameras)
         if not cameras or not all(isinstance(c, CameraModel) for c in cameras):
-            raise ValueError(f"cameras: expected one or more CameraModel, got {cameras!r}")
+            raise FieldError("cameras", "one or more cameras (CameraModel)", repr(cameras))
         names = [camera.name for camera in cameras]
-        if (duplicate := _first_duplicate(names)) is not None:
-            raise ValueError(f"cameras: expected unique names, got {duplicate!r} twice")
-        for name in names:
+        for k, name in enumerate(names):
             if not _FILE_SAFE_NAME.fullmatch(name):
-                raise ValueError(f"cameras: expected names usable as file names, got {name!r}")
+                raise FieldError(f"cameras[{k}].name", _FILE_SAFE_EXPECTED, name)
+            if name in names[:k]:
+                raise FieldError(f"cameras[{k}].name", "a name no other camera has", name)
         if len(self.T_sensor_cam) != len(cameras):
-            raise ValueError(
-                f"T_sensor_cam: expected one transform per camera ({len(cameras)}), "
-                f"got {len(self.T_sensor_cam)}"
+            raise FieldError(
+                "T_sensor_cam",
+                f"one transform per camera ({len(cameras)})",
+                f"{len(self.T_sensor_cam)} transforms",
             )
         transforms = tuple(
             _frozen_transform(f"T_sensor_cam[{k}]", T) for k, T in enumerate(self.T_sensor_cam)
         )
         lasers = tuple(self.lasers)
         if not all(isinstance(laser, LaserPlane) for laser in lasers):
-            raise ValueError(f"lasers: expected LaserPlane, got {lasers!r}")
-        if (duplicate := _first_duplicate(laser.id for laser in lasers)) is not None:
-            raise ValueError(f"lasers: expected unique ids, got {duplicate} twice")
+            raise FieldError("lasers", "laser planes (LaserPlane)", repr(lasers))
+        ids = [laser.id for laser in lasers]
+        for k, laser_id in enumerate(ids):
+            if laser_id in ids[:k]:
+                raise FieldError(f"lasers[{k}].id", "an id no other laser has", laser_id)
         if self.stripe_orientation not in STRIPE_ORIENTATIONS:
-            raise ValueError(
-                f"stripe_orientation: expected one of {', '.join(STRIPE_ORIENTATIONS)}, "
-                f"got {self.stripe_orientation!r}"
+            raise FieldError(
+                "stripe_orientation",
+                f"one of {', '.join(STRIPE_ORIENTATIONS)}",
+                self.stripe_orientation,
             )
         object.__setattr__(self, "cameras", cameras)
         object.__setattr__(self, "T_sensor_cam", transforms)
@@ -189,114 +170,57 @@ class Rig:
         return self.T_flange_sensor @ self.T_sensor_cam[k]
 
 
-def _read_pose(check: FieldChecker, field: str, value: Any) -> np.ndarray:
-    """A pose node: position_mm + quaternion_xyzw, or a rigid 4x4 matrix."""
-    node = check.mapping(field, value, required=(), optional=_POSE_KEYS)
-    if "matrix" in node:
-        if len(node) > 1:
-            check.fail(
-                field,
-                "either matrix or position_mm with quaternion_xyzw, not both",
-                got=f"the keys {', '.join(node)}",
-            )
-        T = check.numbers(child(field, "matrix"), node["matrix"], (4, 4))
-        if not is_rigid(T, RIGID_TOLERANCE):
-            orthonormality, det, last_row = rigidity_residuals(T)
-            check.fail(
-                child(field, "matrix"),
-                _RIGID_EXPECTED,
-                got=f"max |R^T R - I| = {orthonormality:.3g}, det R = {det:.6g}, "
-                f"last row {T[3].tolist()}",
-            )
-        return T
-    # Reported only now, so that a lone matrix is not told it lacks a position.
-    node = check.mapping(field, value, required=("position_mm", "quaternion_xyzw"))
-    position = check.numbers(child(field, "position_mm"), node["position_mm"], (3,))
-    quaternion = check.numbers(child(field, "quaternion_xyzw"), node["quaternion_xyzw"], (4,))
-    _require_unit(check, child(field, "quaternion_xyzw"), quaternion, "a unit quaternion")
-    return pose_to_matrix(position, quaternion)
-
-
-def _read_camera(check: FieldChecker, folder: Path, field: str, value: Any) -> CameraModel:
-    """The camera_info file named at ``field``, a path relative to ``folder`` and inside it."""
-    relative = check.string(field, value)
+def _read_camera(item: FieldReader, folder: Path) -> tuple[CameraModel, np.ndarray]:
+    """One camera entry: its camera_info file (a path relative to ``folder`` and inside it,
+    whose camera_name must be the entry's name) and its T_sensor_cam."""
+    name = item.text("name")
+    relative = item.text("camera_info")
     if Path(relative).is_absolute() or ".." in Path(relative).parts:
-        check.fail(field, "a path relative to the rig file's folder, inside it", got=repr(relative))
+        item.fail(
+            "camera_info", "a path relative to the rig file's folder, inside it", repr(relative)
+        )
     try:
-        return read_camera_info(folder / relative)
+        camera = read_camera_info(folder / relative)
     except FileNotFoundError:
-        check.fail(field, "an existing camera_info file", got=f"{relative!r}, not in {folder}")
-
-
-def _read_cameras(
-    check: FieldChecker, folder: Path, value: Any
-) -> tuple[list[CameraModel], list[np.ndarray]]:
-    entries = check.sequence("cameras", value)
-    if not entries:
-        check.fail("cameras", "one or more cameras", got="an empty list")
-    cameras: list[CameraModel] = []
-    transforms: list[np.ndarray] = []
-    for k, entry in enumerate(entries):
-        field = child("cameras", k)
-        node = check.mapping(field, entry, required=("name", "camera_info", "T_sensor_cam"))
-        name = check.string(child(field, "name"), node["name"])
-        if not _FILE_SAFE_NAME.fullmatch(name):
-            check.fail(child(field, "name"), "a file name (letters, digits, _ . -)", got=repr(name))
-        if name in (camera.name for camera in cameras):
-            check.fail(child(field, "name"), "a name no other camera has", got=repr(name))
-        camera = _read_camera(check, folder, child(field, "camera_info"), node["camera_info"])
-        if camera.name != name:
-            check.fail(
-                child(field, "name"),
-                f"the camera_name of {node['camera_info']} ({camera.name!r})",
-                got=repr(name),
-            )
-        cameras.append(camera)
-        transforms.append(_read_pose(check, child(field, "T_sensor_cam"), node["T_sensor_cam"]))
-    return cameras, transforms
-
-
-def _read_lasers(check: FieldChecker, value: Any) -> list[LaserPlane]:
-    lasers: list[LaserPlane] = []
-    for k, entry in enumerate(check.sequence("lasers", value)):
-        field = child("lasers", k)
-        node = check.mapping(field, entry, required=("id", "normal", "offset_mm"))
-        laser_id = check.integer(child(field, "id"), node["id"], minimum=0)
-        if laser_id in (laser.id for laser in lasers):
-            check.fail(child(field, "id"), "an id no other laser has", got=laser_id)
-        normal = check.numbers(child(field, "normal"), node["normal"], (3,))
-        _require_unit(check, child(field, "normal"), normal, "a unit vector")
-        offset = check.number(child(field, "offset_mm"), node["offset_mm"])
-        lasers.append(LaserPlane(laser_id, normal, offset))
-    return lasers
+        item.fail("camera_info", "an existing camera_info file", f"{relative!r}, not in {folder}")
+    if camera.name != name:
+        item.fail("name", f"the camera_name of {relative} ({camera.name!r})", repr(name))
+    return camera, item.pose("T_sensor_cam")
 
 
 def load_rig(path: str | os.PathLike[str]) -> Rig:
     """Read rig.yaml and the camera_info files it names (relative to its folder).
 
-    Any problem raises CalibrationFileError naming the file (rig.yaml, or the camera_info file)
-    and the field path inside it.
+    Any problem raises FieldError naming the file (rig.yaml, or the camera_info file) and the
+    field path inside it.
     """
     path = Path(path)
-    check = FieldChecker(path)
-    document = check.mapping(
-        "",
-        load_yaml(path),
-        required=("format_version", "name", "cameras", "lasers", "T_flange_sensor"),
-        optional=("stripe_orientation",),
-    )
-    if check.integer("format_version", document["format_version"]) != FORMAT_VERSION:
-        check.fail("format_version", str(FORMAT_VERSION), got=repr(document["format_version"]))
-    name = check.string("name", document["name"])
-    orientation = document.get("stripe_orientation", "vertical")
-    if orientation not in STRIPE_ORIENTATIONS:
-        check.fail(
-            "stripe_orientation", f"one of {', '.join(STRIPE_ORIENTATIONS)}", got=repr(orientation)
+    top = FieldReader.load(path, _TOP_KEYS)
+    top.format_version(FORMAT_VERSION)
+    cameras = [
+        _read_camera(item, path.parent)
+        for item in top.items("cameras", ("name", "camera_info", "T_sensor_cam"))
+    ]
+    lasers = [
+        item.build(
+            None,
+            LaserPlane,
+            id=item.integer("id"),
+            normal=item.numbers("normal", (3,)),
+            offset_mm=item.number("offset_mm"),
         )
-    cameras, transforms = _read_cameras(check, path.parent, document["cameras"])
-    lasers = _read_lasers(check, document["lasers"])
-    T_flange_sensor = _read_pose(check, "T_flange_sensor", document["T_flange_sensor"])
-    return Rig(name, tuple(cameras), tuple(transforms), tuple(lasers), T_flange_sensor, orientation)
+        for item in top.items("lasers", ("id", "normal", "offset_mm"))
+    ]
+    return top.build(
+        None,
+        Rig,
+        name=top.text("name"),
+        cameras=tuple(camera for camera, _ in cameras),
+        T_sensor_cam=tuple(T for _, T in cameras),
+        lasers=tuple(lasers),
+        T_flange_sensor=top.pose("T_flange_sensor"),
+        stripe_orientation=top.text("stripe_orientation", default="vertical"),
+    )
 
 
 def _pose_node(T: np.ndarray) -> dict[str, list[float]]:
@@ -338,6 +262,4 @@ def save_rig(rig: Rig, path: str | os.PathLike[str]) -> None:
         ],
         "T_flange_sensor": _pose_node(rig.T_flange_sensor),
     }
-    # Flow style for lists of numbers, block style above them, one line per list.
-    text = yaml.safe_dump(document, sort_keys=False, default_flow_style=None, width=float("inf"))
-    write_text_atomic(path, text)
+    write_yaml(path, document)

@@ -15,10 +15,10 @@ import cv2
 import numpy as np
 
 from stripescan.drivers.session import SessionReader
+from stripescan.utils.transforms import invert
 
 from .camera import CameraModel
 from .targets import Detection, ViewSet, board_pose
-from .transforms import invert
 
 #: How a cam0 view name is paired with a cam1 view name: a mapping, a function (None for no
 #: partner) or, when None, the same name.

@@ -24,8 +24,10 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from stripescan.utils.validation import FieldError, is_int, is_positive_finite
+from stripescan.utils.yaml_fields import FieldReader
+
 from .camera import CameraModel
-from .errors import FieldChecker, load_yaml
 
 BOARD_KINDS = ("chessboard", "charuco", "circles", "asymmetric_circles")
 
@@ -64,36 +66,39 @@ class Board:
 
     def __post_init__(self) -> None:
         if self.kind not in BOARD_KINDS:
-            raise ValueError(f"kind: expected one of {', '.join(BOARD_KINDS)}, got {self.kind!r}")
+            raise FieldError("kind", f"one of {', '.join(BOARD_KINDS)}", self.kind)
         corners = tuple(self.inner_corners)
-        if len(corners) != 2 or not all(
-            isinstance(n, int | np.integer) and not isinstance(n, bool) and n >= 2 for n in corners
-        ):
-            raise ValueError(
-                f"inner_corners: expected two integers >= 2, got {self.inner_corners!r}"
-            )
+        if len(corners) != 2:
+            raise FieldError("inner_corners", "[columns, rows]", repr(self.inner_corners))
+        for k, n in enumerate(corners):
+            if not is_int(n) or n < 2:
+                raise FieldError(f"inner_corners[{k}]", "an integer >= 2", n)
         object.__setattr__(self, "inner_corners", (int(corners[0]), int(corners[1])))
-        if not (np.isfinite(self.square_mm) and self.square_mm > 0):
-            raise ValueError(f"square_mm: expected a positive length, got {self.square_mm!r}")
+        if not is_positive_finite(self.square_mm):
+            raise FieldError("square_mm", "a positive length in mm", self.square_mm)
         object.__setattr__(self, "square_mm", float(self.square_mm))
         if self.kind == "charuco":
-            if self.marker_mm is None or not 0 < self.marker_mm < self.square_mm:
-                raise ValueError(
-                    f"marker_mm: expected a length between 0 and square_mm ({self.square_mm}), "
-                    f"got {self.marker_mm!r}"
+            if not (is_positive_finite(self.marker_mm) and self.marker_mm < self.square_mm):
+                raise FieldError(
+                    "marker_mm",
+                    f"a length between 0 and square_mm ({self.square_mm})",
+                    self.marker_mm,
                 )
             if not (
                 isinstance(self.dictionary, str)
                 and self.dictionary.startswith("DICT_")
                 and hasattr(cv2.aruco, self.dictionary)
             ):
-                raise ValueError(
-                    f"dictionary: expected an OpenCV ArUco dictionary name such as DICT_4X4_50, "
-                    f"got {self.dictionary!r}"
+                raise FieldError(
+                    "dictionary",
+                    "an OpenCV ArUco dictionary name such as DICT_4X4_50",
+                    self.dictionary,
                 )
             object.__setattr__(self, "marker_mm", float(self.marker_mm))
-        elif self.marker_mm is not None or self.dictionary is not None:
-            raise ValueError(f"marker_mm, dictionary: only for charuco boards, not {self.kind}")
+        else:
+            for key in ("marker_mm", "dictionary"):
+                if getattr(self, key) is not None:
+                    raise FieldError(key, f"no {key} for a {self.kind} board", getattr(self, key))
 
     @property
     def count(self) -> int:
@@ -115,43 +120,18 @@ def load_board(path: str | os.PathLike[str]) -> Board:
     """Read a board file: ``kind``, ``inner_corners: [columns, rows]``, ``square_mm`` and, for
     ChArUco, ``marker_mm`` and ``dictionary``.
 
-    Any problem raises CalibrationFileError naming the file and the field.
+    Any problem raises FieldError naming the file and the field.
     """
-    check = FieldChecker(path)
-    node = check.mapping(
-        "",
-        load_yaml(path),
-        required=("kind", "inner_corners", "square_mm"),
-        optional=("marker_mm", "dictionary"),
+    top = FieldReader.load(path, ("kind", "inner_corners", "square_mm", "marker_mm", "dictionary"))
+    return top.build(
+        None,
+        Board,
+        kind=top.text("kind"),
+        inner_corners=top.integers("inner_corners"),
+        square_mm=top.number("square_mm"),
+        marker_mm=top.number("marker_mm") if top.has("marker_mm") else None,
+        dictionary=top.text("dictionary") if top.has("dictionary") else None,
     )
-    kind = check.string("kind", node["kind"])
-    if kind not in BOARD_KINDS:
-        check.fail("kind", f"one of {', '.join(BOARD_KINDS)}", got=repr(kind))
-    corners = check.sequence("inner_corners", node["inner_corners"])
-    if len(corners) != 2:
-        check.fail("inner_corners", "[columns, rows]", got=repr(corners))
-    columns, rows = (
-        check.integer(f"inner_corners[{k}]", n, minimum=2) for k, n in enumerate(corners)
-    )
-    square = check.number("square_mm", node["square_mm"])
-    if square <= 0:
-        check.fail("square_mm", "a positive length in mm", got=square)
-    marker = dictionary = None
-    if kind == "charuco":
-        for key in ("marker_mm", "dictionary"):
-            if key not in node:
-                check.fail(key, "a value for a charuco board", got="nothing")
-        marker = check.number("marker_mm", node["marker_mm"])
-        if not 0 < marker < square:
-            check.fail("marker_mm", f"a length between 0 and square_mm ({square})", got=marker)
-        dictionary = check.string("dictionary", node["dictionary"])
-        if not (dictionary.startswith("DICT_") and hasattr(cv2.aruco, dictionary)):
-            check.fail("dictionary", "an OpenCV ArUco dictionary such as DICT_4X4_50", dictionary)
-    else:
-        for key in ("marker_mm", "dictionary"):
-            if key in node:
-                check.fail(key, f"no {key} for a {kind} board", got=repr(node[key]))
-    return Board(kind, (columns, rows), square, marker, dictionary)
 
 
 @dataclass(frozen=True, eq=False)

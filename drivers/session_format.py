@@ -15,13 +15,14 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from stripescan.utils.validation import is_finite_real, is_int, is_positive_finite
+
 FORMAT_VERSION = 1
 
 SESSION_YAML = "session.yaml"
 FRAMES_CSV = "frames.csv"
 CALIBRATION_DIR = "calibration"
 TRUTH_DIR = "truth"
-TMP_SUFFIX = ".tmp"
 
 FRAMES_COLUMNS = tuple("seq sweep t_ns camera laser exposure_us x y z qx qy qz qw file".split())
 POSE_COLUMNS = FRAMES_COLUMNS[6:13]  # x y z (mm) qx qy qz qw: T_world_flange
@@ -132,27 +133,12 @@ def check_image(where: object, image: np.ndarray, spec: CameraSpec) -> None:
         )
 
 
-def is_int(value: object) -> bool:
-    """True for an integer that is not a bool (numpy integers included)."""
-    return isinstance(value, int | np.integer) and not isinstance(value, bool | np.bool_)
-
-
-def is_positive_finite(value: object) -> bool:
-    """True for a real number that is finite and > 0."""
-    return is_real(value) and math.isfinite(value) and value > 0
-
-
-def is_real(value: object) -> bool:
-    """True for an int or float (numpy scalars included) that is not a bool."""
-    return is_int(value) or isinstance(value, float | np.floating)
-
-
 def pose_problem(pose: Sequence[float]) -> tuple[str, object] | None:
     """Check a pose (x y z mm, qx qy qz qw); return (expected, found) when it is bad, else None."""
     values = tuple(pose)
     if len(values) != 7:
         return "7 values (x y z qx qy qz qw)", f"{len(values)} values"
-    if not all(is_real(v) and math.isfinite(v) for v in values):
+    if not all(is_finite_real(v) for v in values):
         return "7 finite numbers", repr(values)
     norm = math.sqrt(sum(float(q) ** 2 for q in values[3:]))
     if abs(norm - 1.0) > QUATERNION_NORM_TOLERANCE:

@@ -27,16 +27,16 @@ from stripescan.drivers.session_format import (
     POSE_COLUMNS,
     SESSION_YAML,
     STATUSES,
-    TMP_SUFFIX,
     TRUTH_DIR,
     CameraSpec,
     FrameRecord,
     SessionFormatError,
     check_image,
     format_error,
-    is_int,
     pose_problem,
 )
+from stripescan.utils.atomic_files import TMP_SUFFIX
+from stripescan.utils.validation import is_int
 
 _INT_TEXT = re.compile(r"-?[0-9]+")
 _INT_COLUMNS = ("seq", "sweep", "t_ns", "laser")

@@ -1,11 +1,12 @@
 """Write a recorded session so that a crash at any instant leaves a readable folder.
 
 Crash-safety order per frame: the PNG goes to a hidden temporary name, is fsync'd and renamed to
-its final name, the folder is fsync'd, and only then is its frames.csv row appended, flushed and
-fsync'd. So every row names a whole image, even after a power cut. Measured on the development
-machine (ext4 on a virtual disk): the fsyncs add 0.7 ms per frame for a tiny image and 2 ms for
-a 640x480 one (0.2 ms of it the frames.csv row), against 22 ms for the level-9 PNG encoding of
-that 640x480 frame, so they are kept per frame rather than deferred to close.
+its final name, the folder is fsync'd (``stripescan.utils.atomic_files``), and only then is its
+frames.csv row appended, flushed and fsync'd. So every row names a whole image, even after a
+power cut. Measured on the development machine (ext4 on a virtual disk): the fsyncs add 0.7 ms
+per frame for a tiny image and 2 ms for a 640x480 one (0.2 ms of it the frames.csv row), against
+22 ms for the level-9 PNG encoding of that 640x480 frame, so they are kept per frame rather than
+deferred to close.
 """
 
 from __future__ import annotations
@@ -28,18 +29,17 @@ from stripescan.drivers.session_format import (
     FRAMES_CSV,
     FRAMES_HEADER,
     SESSION_YAML,
-    TMP_SUFFIX,
     TRUTH_DIR,
     CameraSpec,
     FrameRecord,
     check_image,
     encode_float,
     format_error,
-    is_int,
-    is_positive_finite,
     pose_problem,
 )
 from stripescan.drivers.session_reader import SessionReader
+from stripescan.utils.atomic_files import write_bytes_atomic
+from stripescan.utils.validation import is_int, is_positive_finite
 
 # Sensor noise makes deflate's string matching useless: Huffman-only coding is smaller on these
 # images (85 KB against 98 KB for a noisy 640x480 stripe frame) and 30x faster (9 ms, not 270).
@@ -104,7 +104,7 @@ class SessionWriter:
         self.calibration_dir.mkdir()
         for camera_id in self._cameras:
             (self.path / camera_id).mkdir()
-        _replace_atomically(self.path / SESSION_YAML, session_text.encode("utf-8"))
+        write_bytes_atomic(self.path / SESSION_YAML, session_text.encode("utf-8"))
 
     @classmethod
     def resume(cls, path: str | os.PathLike[str]) -> SessionWriter:
@@ -137,7 +137,7 @@ class SessionWriter:
         writer._csv = open(reader.path / FRAMES_CSV, "a", encoding="utf-8", newline="")
         writer.calibration_dir = reader.path / CALIBRATION_DIR
         text = _dump_yaml(writer._info, writer.path / SESSION_YAML)
-        _replace_atomically(writer.path / SESSION_YAML, text.encode("utf-8"))
+        write_bytes_atomic(writer.path / SESSION_YAML, text.encode("utf-8"))
         return writer
 
     @property
@@ -205,7 +205,7 @@ class SessionWriter:
         ok, png = cv2.imencode(".png", np.ascontiguousarray(image), _PNG_PARAMS)
         if not ok:
             raise OSError(f"{self.path / file}: OpenCV could not encode the image as PNG")
-        _replace_atomically(self.path / file, png.tobytes())
+        write_bytes_atomic(self.path / file, png.tobytes())
         self._append_line(_csv_row(record))
         self._seq += 1
         self._per_camera[camera] += 1
@@ -225,7 +225,7 @@ class SessionWriter:
         self._info["status"] = status
         self._set_counts()
         text = _dump_yaml(self._info, self.path / SESSION_YAML)
-        _replace_atomically(self.path / SESSION_YAML, text.encode("utf-8"))
+        write_bytes_atomic(self.path / SESSION_YAML, text.encode("utf-8"))
 
     def __enter__(self) -> SessionWriter:
         return self
@@ -370,26 +370,3 @@ def _truncate_after_rows(csv_path: Path, rows: int) -> None:
         with open(csv_path, "r+b") as handle:
             handle.truncate(end)
             os.fsync(handle.fileno())
-
-
-def _replace_atomically(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a hidden temporary file in the same folder.
-
-    The final name only ever holds a complete, fsync'd file.
-    """
-    tmp = path.with_name(f".{path.name}{TMP_SUFFIX}")
-    with open(tmp, "wb") as handle:
-        handle.write(data)
-        handle.flush()
-        os.fsync(handle.fileno())
-    os.replace(tmp, path)
-    _fsync_dir(path.parent)
-
-
-def _fsync_dir(folder: Path) -> None:
-    # Makes the rename durable before the frames.csv row that names the file is written.
-    fd = os.open(folder, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)

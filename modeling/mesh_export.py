@@ -8,19 +8,18 @@ positions and triangles with ``o3d.io.read_triangle_mesh``, the field with
 write them: Open3D 0.20 writes a tensor TriangleMesh through its legacy mesh, which drops every
 custom vertex attribute, so they are written here with numpy.
 
-As with the point files, a file is written under a hidden temporary name in the destination
-folder, fsync'd and renamed, so a crash never leaves half a mesh under the final name.
+As with the point files, a file is written whole or not at all
+(``stripescan.utils.atomic_files``), so a crash never leaves half a mesh under the final name.
 """
 
 from __future__ import annotations
 
 import os
-import uuid
 from pathlib import Path
 
 import numpy as np
 
-from stripescan.triangulation.ply import _fsync_dir
+from stripescan.utils.atomic_files import write_bytes_atomic
 
 _INT32 = np.iinfo(np.int32)
 
@@ -92,7 +91,7 @@ def _write_mesh(
     path: Path, vertices_mm: np.ndarray, faces: np.ndarray, field: str, values: np.ndarray
 ) -> None:
     """Write ``vertices_mm`` (V, 3) with the int32 ``field`` ``values`` (V,) and ``faces``
-    (F, 3) to the PLY ``path`` through a temporary file."""
+    (F, 3) to the PLY ``path``, whole or not at all."""
     if not path.parent.is_dir():
         raise FileNotFoundError(f"{path}: no folder {path.parent} to write into")
     vertex = np.empty(len(vertices_mm), dtype=[("xyz", "<f4", (3,)), (field, "<i4")])
@@ -116,15 +115,4 @@ def _write_mesh(
             "end_header\n",
         ]
     )
-    tmp = path.with_name(f".{path.stem}.{uuid.uuid4().hex}.tmp.ply")
-    try:
-        with open(tmp, "wb") as handle:
-            handle.write(header.encode("ascii"))
-            handle.write(vertex.tobytes())
-            handle.write(face.tobytes())
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-    _fsync_dir(path.parent)
+    write_bytes_atomic(path, header.encode("ascii") + vertex.tobytes() + face.tobytes())

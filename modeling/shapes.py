@@ -15,6 +15,8 @@ from pathlib import Path
 import numpy as np
 import open3d as o3d
 
+from stripescan.utils.validation import FieldError
+
 SHAPE_KINDS = ("box", "plate", "cylinder", "sphere", "mesh")
 ROLES = ("cad", "obstacle")
 
@@ -40,19 +42,18 @@ class Shape:
 
     def __post_init__(self) -> None:
         if self.kind not in SHAPE_KINDS:
-            raise ValueError(f"shape {self.name!r}: kind {self.kind!r} is not one of {SHAPE_KINDS}")
+            raise FieldError("kind", f"one of {', '.join(SHAPE_KINDS)}", self.kind)
         if self.role not in ROLES:
-            raise ValueError(f"shape {self.name!r}: role {self.role!r} is not one of {ROLES}")
+            raise FieldError("role", f"one of {', '.join(ROLES)}", self.role)
         expected = {"box": 3, "plate": 3, "cylinder": 2, "sphere": 1, "mesh": 1}[self.kind]
         if len(self.size_mm) != expected or min(self.size_mm) <= 0:
-            raise ValueError(
-                f"shape {self.name!r}: a {self.kind} takes {expected} positive size value(s), "
-                f"got {list(self.size_mm)}"
+            raise FieldError(
+                "size_mm", f"{expected} positive numbers for a {self.kind}", list(self.size_mm)
             )
         if self.kind == "mesh" and self.mesh_file is None:
-            raise ValueError(f"shape {self.name!r}: a mesh shape needs a mesh file")
+            raise FieldError("mesh_file", "a mesh file for a mesh shape", "none")
         if not 0.0 <= self.albedo <= 1.0:
-            raise ValueError(f"shape {self.name!r}: albedo must lie in [0, 1], got {self.albedo}")
+            raise FieldError("albedo", "a reflectance in [0, 1]", self.albedo)
 
     def local_mesh(self) -> o3d.geometry.TriangleMesh:
         """The shape's triangle mesh in its local frame, mm."""

@@ -301,7 +301,7 @@ def _model(args: argparse.Namespace) -> int:
     from stripescan.output_folder import staged_output
     from stripescan.progress import ProgressBar
     from stripescan.triangulation.ply import read_ply_fields
-    from stripescan.yaml_out import write_yaml
+    from stripescan.utils.yaml_text import write_yaml
 
     config = _replay_config(args)
     points, _ = read_ply_fields(args.voxels)

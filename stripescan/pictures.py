@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import logging
 import os
-import secrets
 import signal
 import subprocess
 import sys
@@ -50,6 +49,7 @@ from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection
 
 from stripescan import render_worker as worker
 from stripescan.triangulation.voxels import Lattice
+from stripescan.utils.atomic_files import atomic_file
 
 RendererName = Literal["open3d", "matplotlib"]
 RendererChoice = Literal["auto", "open3d", "matplotlib"]
@@ -626,18 +626,9 @@ def _new_figure(title: str) -> Figure:
 
 
 def _save(fig: Figure, path: str | Path) -> None:
-    """Write ``fig`` as PNG ``path`` atomically: to a new file beside it, then renamed."""
-    path = Path(path)
-    temporary = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
-    try:
-        with open(temporary, "xb") as file:
-            fig.savefig(file, format="png", dpi=_DPI)
-            file.flush()
-            os.fsync(file.fileno())
-        os.replace(temporary, path)
-    except BaseException:
-        temporary.unlink(missing_ok=True)
-        raise
+    """Write ``fig`` as PNG ``path``, whole or not at all."""
+    with atomic_file(path) as file:
+        fig.savefig(file, format="png", dpi=_DPI)
 
 
 def _shaded(rgb: np.ndarray, normals: np.ndarray) -> np.ndarray:

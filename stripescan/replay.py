@@ -51,7 +51,7 @@ from stripescan.triangulate import Triangulation, triangulate_session
 from stripescan.triangulation.ply import write_points_ply, write_voxels_ply
 from stripescan.triangulation.stripes import extract_stripe
 from stripescan.triangulation.voxels import Voxels
-from stripescan.yaml_out import plain, write_yaml
+from stripescan.utils.yaml_text import plain, write_yaml
 
 REPORT_FORMAT_VERSION = 1
 REPORT_MD = "report.md"

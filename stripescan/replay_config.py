@@ -32,13 +32,12 @@ from typing import Any
 
 import numpy as np
 
-from stripescan.calibration.errors import load_yaml
-from stripescan.fields import FieldReader, SceneFileError
 from stripescan.modeling.cad import DEFAULT_THRESHOLD_VOXELS
 from stripescan.modeling.density import DEFAULT_FLOOR, DEFAULT_NEIGHBOURS
 from stripescan.modeling.gng import GrowingNeuralGas
 from stripescan.triangulate import TriangulationSettings
-from stripescan.yaml_out import dump_yaml, plain
+from stripescan.utils.yaml_fields import FieldReader
+from stripescan.utils.yaml_text import dump_yaml, plain
 
 RENDERERS = ("auto", "open3d", "matplotlib", "none")  # none: no pictures (batch runs)
 # The estimator's own parameters that the model stage sets per run, not the configuration.
@@ -139,9 +138,7 @@ def default_config_text() -> str:
 
 def load_replay_config(path: str | Path) -> ReplayConfig:
     """Read a replay configuration file over the defaults (see the module docstring)."""
-    path = Path(path)
-    data = load_yaml(path)
-    reader = FieldReader(path, {} if data is None else data, "", _field_names(ReplayConfig))
+    reader = FieldReader.load(path, _field_names(ReplayConfig))
     sections: dict[str, Any] = {}
     for item in dataclasses.fields(ReplayConfig):
         if not reader.has(item.name):
@@ -164,10 +161,7 @@ def _read_dataclass(parent: FieldReader, key: str, cls: type) -> Any:
         for item in dataclasses.fields(cls)
         if reader.has(item.name)
     }
-    try:
-        return cls(**values)
-    except ValueError as error:
-        parent.fail(key, f"values the stage accepts ({error})", values)
+    return parent.build(key, cls, **values)
 
 
 def _read_value(reader: FieldReader, key: str, hint: Any) -> Any:
@@ -184,16 +178,16 @@ def _read_value(reader: FieldReader, key: str, hint: Any) -> Any:
     if args == (int, Ellipsis):
         return tuple(reader.integers(key))
     if args and all(a is float for a in args):
-        return tuple(float(v) for v in reader.vector(key, len(args)))
+        return tuple(float(v) for v in reader.numbers(key, (len(args),)))
     if args and all(typing.get_origin(a) is tuple for a in args):
-        rows = reader.matrix(key, (len(args), len(typing.get_args(args[0]))))
+        rows = reader.numbers(key, (len(args), len(typing.get_args(args[0]))))
         return tuple(tuple(float(v) for v in row) for row in rows)
     raise TypeError(f"no reader for the type {hint!r} of {key}")  # a programming error
 
 
 def _read_gng(parent: FieldReader) -> dict[str, Any]:
     """The gng section: each parameter of the type of its default (int, float or str)."""
-    reader = parent.child("gng", gng_defaults())
+    reader = parent.child("gng", tuple(gng_defaults()))
     values = gng_defaults()
     for key, default in gng_defaults().items():
         if not reader.has(key):
@@ -235,7 +229,6 @@ __all__ = [
     "ModelSettings",
     "PictureSettings",
     "ReplayConfig",
-    "SceneFileError",
     "VoxelSettings",
     "default_config_text",
     "gng_defaults",

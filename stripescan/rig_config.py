@@ -34,12 +34,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from stripescan.calibration.errors import load_yaml
 from stripescan.calibration.rig import Rig, load_rig
-from stripescan.calibration.transforms import matrix_to_pose
 from stripescan.drivers.poses import FixedPose, PoseLog, PoseSource
 from stripescan.drivers.session_format import PIXEL_FORMATS
-from stripescan.fields import FieldReader
+from stripescan.utils.transforms import matrix_to_pose
+from stripescan.utils.yaml_fields import FieldReader
 
 RIG_FORMAT_VERSION = 1
 CAMERA_BACKENDS = ("v4l2", "playback")
@@ -126,28 +125,16 @@ class RigConfig:
 def load_rig_config(path: str | Path) -> RigConfig:
     """Read and validate a rig file (see the module docstring for its layout)."""
     path = Path(path)
-    data = load_yaml(path)
-    top = FieldReader(
+    top = FieldReader.load(
         path,
-        data,
-        "",
-        allowed={
-            "format_version",
-            "name",
-            "calibration",
-            "lasers",
-            "cameras",
-            "board",
-            "sweep",
-            "poses",
-        },
+        ("format_version", "name", "calibration", "lasers", "cameras", "board", "sweep", "poses"),
     )
     top.format_version(RIG_FORMAT_VERSION)
     folder = path.parent
     calibration_path = folder / top.text("calibration")
     calibration = load_rig(calibration_path)
     lasers = _read_lasers(top, calibration)
-    cameras = tuple(_read_camera(item, folder) for item in top.items("cameras", allowed=None))
+    cameras = tuple(_read_camera(item, folder) for item in top.items("cameras"))
     ids = [camera.id for camera in cameras]
     if not ids:
         top.fail("cameras", "one or more cameras")
@@ -157,7 +144,7 @@ def load_rig_config(path: str | Path) -> RigConfig:
     calibrated = [camera.name for camera in calibration.cameras]
     if sorted(ids) != sorted(calibrated):
         top.fail("cameras", f"the cameras of {calibration_path}: {calibrated}", ids)
-    sweep = top.child("sweep", allowed={"settle_ms", "interval_ms", "count"}, default={})
+    sweep = top.child("sweep", ("settle_ms", "interval_ms", "count"), default={})
     count = sweep.integer("count") if sweep.has("count") else None
     if count is not None and count < 1:
         sweep.fail("count", "a whole number of sweeps >= 1", count)
@@ -168,8 +155,8 @@ def load_rig_config(path: str | Path) -> RigConfig:
         calibration=calibration,
         lasers=lasers,
         cameras=cameras,
-        board=_read_board(top.child("board", allowed={"port", "dialect", *_BOARD_OPTIONS})),
-        poses=_read_poses(top.child("poses", allowed=None), folder),
+        board=_read_board(top.child("board", ("port", "dialect", *_BOARD_OPTIONS))),
+        poses=_read_poses(top.child("poses"), folder),
         settle_s=sweep.number("settle_ms", default=30.0, low=0.0) / 1000.0,
         interval_s=sweep.number("interval_ms", default=0.0, low=0.0) / 1000.0,
         sweeps=count,
@@ -178,10 +165,9 @@ def load_rig_config(path: str | Path) -> RigConfig:
 
 def _read_lasers(top: FieldReader, calibration: Rig) -> tuple[int, ...]:
     calibrated = [laser.id for laser in calibration.lasers]
-    values = top.vector("lasers", default=calibrated)
-    lasers = tuple(int(v) for v in values)
-    if any(v != int(v) for v in values) or len(set(lasers)) != len(lasers) or not lasers:
-        top.fail("lasers", "distinct whole laser ids", list(values))
+    lasers = tuple(top.integers("lasers", default=calibrated))
+    if len(set(lasers)) != len(lasers) or not lasers:
+        top.fail("lasers", "distinct whole laser ids", list(lasers))
     unknown = [laser for laser in lasers if laser not in calibrated]
     if unknown:
         top.fail("lasers", f"laser ids calibrated in the rig's calibration: {calibrated}", lasers)
@@ -224,7 +210,7 @@ def _read_poses(poses: FieldReader, folder: Path) -> PosesConfig:
     if unknown:
         poses.fail(unknown[0], f"a key of a {source} pose source: {sorted(allowed[source])}")
     if source == "fixed":
-        position, quaternion = matrix_to_pose(poses.pose("pose"))
+        position, quaternion = matrix_to_pose(poses.pose("pose", default_rotation_deg=(0, 0, 0)))
         return PosesConfig(source, pose=(*map(float, position), *map(float, quaternion)))
     if source == "log":
         offset = poses.integer("clock_offset_ns", default=0)

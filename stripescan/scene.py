@@ -15,8 +15,10 @@ A scene YAML holds, all lengths in mm and angles in degrees, poses in the world 
     imaging: {...}    # stripescan.simulator.imaging, defaults when absent
     path: {kind: raster, ...} or {kind: views, views: [...]}
 
-``rotation_deg`` is extrinsic x-y-z Euler angles; ``quaternion_xyzw`` may be given instead.
-Reading uses ``yaml.safe_load`` only; every problem names the file and the field.
+Poses follow the suite's one grammar (``stripescan.utils.yaml_fields``): ``rotation_deg``
+(extrinsic x-y-z Euler angles), ``quaternion_xyzw`` or a ``matrix``; a pose with a position
+alone stands unrotated. Reading uses ``yaml.safe_load`` only; every problem names the file and
+the field.
 """
 
 from __future__ import annotations
@@ -27,37 +29,67 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
-from stripescan.calibration.transforms import pose_to_matrix
-from stripescan.fields import FieldReader, SceneFileError
-from stripescan.modeling.shapes import ROLES, SHAPE_KINDS, Shape
+from stripescan.modeling.shapes import Shape
+from stripescan.triangulation.voxels import Lattice
+from stripescan.utils.transforms import pose_to_matrix
+from stripescan.utils.validation import FieldError, is_int, is_positive_finite
+from stripescan.utils.yaml_fields import FieldReader
 
 SCENE_FORMAT_VERSION = 1
+TARGET_KINDS = ("chessboard", "charuco")
+UPRIGHT = (0.0, 0.0, 0.0)  # the rotation (deg) of a pose that states none
+
+_TOP_KEYS = (
+    "format_version",
+    "name",
+    "seed",
+    "workspace",
+    "shapes",
+    "target",
+    "rig",
+    "imaging",
+    "path",
+)
+_SHAPE_KEYS = ("name", "kind", "size_mm", "file", "scale", "pose", "role", "albedo")
+_TARGET_KEYS = (
+    "kind",
+    "inner_corners",
+    "square_mm",
+    "marker_mm",
+    "dictionary",
+    "margin_mm",
+    "pose",
+)
 
 
 @dataclass(frozen=True)
 class Workspace:
-    """The scanned volume: an axis-aligned box in the world frame cut into cubic voxels (mm)."""
+    """The scanned volume: an axis-aligned box in the world frame cut into cubic voxels (mm),
+    on the lattice of ``voxel_mm`` cubes cornered at ``origin_mm``."""
 
     origin_mm: tuple[float, float, float] = (0.0, 0.0, 0.0)
     size_mm: tuple[float, float, float] = (1000.0, 1000.0, 1000.0)
     voxel_mm: float = 10.0
+
+    def __post_init__(self) -> None:
+        if not all(is_positive_finite(side) for side in self.size_mm):
+            raise FieldError("size_mm", "3 positive lengths (mm)", list(self.size_mm))
+        if not is_positive_finite(self.voxel_mm):
+            raise FieldError("voxel_mm", "a positive length (mm)", self.voxel_mm)
+
+    @property
+    def lattice(self) -> Lattice:
+        return Lattice(self.voxel_mm, self.origin_mm)
 
     @property
     def shape(self) -> tuple[int, int, int]:
         """Voxel counts along world x, y, z."""
         return tuple(int(round(s / self.voxel_mm)) for s in self.size_mm)
 
-    def voxel_index(self, points_world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(N, 3) int voxel indices of world points (mm), and the mask of those inside."""
-        ijk = np.floor((points_world - np.asarray(self.origin_mm)) / self.voxel_mm).astype(np.int64)
-        inside = np.all((ijk >= 0) & (ijk < np.asarray(self.shape)), axis=1)
-        return ijk, inside
-
-    def voxel_centres(self, ijk: np.ndarray) -> np.ndarray:
-        """World coordinates (mm) of the centres of voxels ``ijk`` (N, 3)."""
-        return np.asarray(self.origin_mm) + (ijk + 0.5) * self.voxel_mm
+    def contains(self, ijk: np.ndarray) -> np.ndarray:
+        """Which voxels (N, 3) of the lattice lie inside the volume: (N,) bool."""
+        return np.all((ijk >= 0) & (ijk < np.asarray(self.shape)), axis=1)
 
 
 @dataclass(frozen=True)
@@ -66,8 +98,9 @@ class Target:
     rows, z into the plate (OpenCV's board convention), the printed face at z = 0.
 
     ``inner_corners`` is (columns, rows) of inner corners for a chessboard; a ChArUco board of
-    (columns + 1) × (rows + 1) squares has the same inner corners. The board's local origin is
-    its centre; the printed area has a white margin of ``margin_mm``.
+    (columns + 1) × (rows + 1) squares has the same inner corners, and markers of ``marker_mm``.
+    The board's local origin is its centre; the printed area has a white margin of
+    ``margin_mm``.
     """
 
     kind: str
@@ -78,6 +111,24 @@ class Target:
     dictionary: str = "DICT_4X4_50"
     margin_mm: float = 20.0
     thickness_mm: float = 4.0
+
+    def __post_init__(self) -> None:
+        if self.kind not in TARGET_KINDS:
+            raise FieldError("kind", f"one of {', '.join(TARGET_KINDS)}", self.kind)
+        corners = tuple(self.inner_corners)
+        if len(corners) != 2 or not all(is_int(n) and n >= 2 for n in corners):
+            raise FieldError("inner_corners", "two whole numbers of at least 2", list(corners))
+        object.__setattr__(self, "inner_corners", (int(corners[0]), int(corners[1])))
+        if not is_positive_finite(self.square_mm):
+            raise FieldError("square_mm", "a positive length (mm)", self.square_mm)
+        if self.kind == "charuco" and not 0 < self.marker_mm < self.square_mm:
+            raise FieldError(
+                "marker_mm",
+                f"a marker size between 0 and square_mm ({self.square_mm})",
+                self.marker_mm,
+            )
+        if not self.margin_mm >= 0:
+            raise FieldError("margin_mm", "a length >= 0 (mm)", self.margin_mm)
 
     @property
     def squares(self) -> tuple[int, int]:
@@ -124,106 +175,66 @@ class Scene:
 
 
 def _read_shape(reader: FieldReader, folder: Path) -> Shape:
-    kind = reader.choice("kind", SHAPE_KINDS)
+    kind = reader.text("kind")
     mesh_file = None
     if kind == "mesh":
         rel = reader.text("file")
         mesh_file = (folder / rel).resolve()
         if not mesh_file.is_file():
             reader.fail("file", "an existing STL, OBJ or PLY file", str(mesh_file))
-        size = (reader.number("scale", default=1.0, positive=True),)
+        size = (reader.number("scale", default=1.0),)
     else:
-        count = {"box": 3, "plate": 3, "cylinder": 2, "sphere": 1}[kind]
-        size = tuple(reader.vector("size_mm", count, positive=True))
-    return Shape(
+        size = tuple(reader.numbers("size_mm"))
+    return reader.build(
+        None,
+        Shape,
+        {"size_mm": "scale" if kind == "mesh" else "size_mm", "mesh_file": "file"},
         name=reader.text("name"),
         kind=kind,
         size_mm=size,
-        T_world_shape=reader.pose("pose"),
-        role=reader.choice("role", ROLES),
-        albedo=reader.number("albedo", default=0.6, low=0.0, high=1.0),
+        T_world_shape=reader.pose("pose", default_rotation_deg=UPRIGHT),
+        role=reader.text("role"),
+        albedo=reader.number("albedo", default=0.6),
         mesh_file=mesh_file,
     )
 
 
 def _read_target(reader: FieldReader) -> Target:
-    kind = reader.choice("kind", ("chessboard", "charuco"))
-    corners = reader.vector("inner_corners", 2, positive=True)
-    if any(c != int(c) or c < 2 for c in corners):
-        reader.fail("inner_corners", "two whole numbers of at least 2", list(corners))
-    square = reader.number("square_mm", positive=True)
-    marker = reader.number("marker_mm", default=0.7 * square if kind == "charuco" else 0.0)
-    if kind == "charuco" and not 0 < marker < square:
-        reader.fail("marker_mm", f"a marker size between 0 and square_mm ({square})", marker)
-    return Target(
+    kind = reader.text("kind")
+    square = reader.number("square_mm")
+    return reader.build(
+        None,
+        Target,
         kind=kind,
-        inner_corners=(int(corners[0]), int(corners[1])),
+        inner_corners=tuple(reader.integers("inner_corners")),
         square_mm=square,
-        T_world_target=reader.pose("pose"),
-        marker_mm=marker,
+        T_world_target=reader.pose("pose", default_rotation_deg=UPRIGHT),
+        # A ChArUco board's markers fill 0.7 of a square unless the file says otherwise.
+        marker_mm=reader.number("marker_mm", default=0.7 * square if kind == "charuco" else 0.0),
         dictionary=reader.text("dictionary", default="DICT_4X4_50"),
-        margin_mm=reader.number("margin_mm", default=20.0, low=0.0),
+        margin_mm=reader.number("margin_mm", default=20.0),
     )
 
 
 def load_scene(path: str | Path) -> Scene:
     """Read and validate a scene YAML file."""
     path = Path(path)
-    try:
-        data = yaml.safe_load(path.read_text())
-    except FileNotFoundError:
-        raise SceneFileError(path, "", "an existing scene file", "no such file") from None
-    except yaml.YAMLError as exc:
-        raise SceneFileError(path, "", "valid YAML", str(exc).replace("\n", " ")) from None
-    top = FieldReader(
-        path,
-        data,
-        "",
-        allowed={
-            "format_version",
-            "name",
-            "seed",
-            "workspace",
-            "shapes",
-            "target",
-            "rig",
-            "imaging",
-            "path",
-        },
-    )
+    top = FieldReader.load(path, _TOP_KEYS)
     top.format_version(SCENE_FORMAT_VERSION)
-    ws = top.child("workspace", allowed={"origin_mm", "size_mm", "voxel_mm"}, default={})
-    workspace = Workspace(
-        origin_mm=tuple(ws.vector("origin_mm", 3, default=Workspace.origin_mm)),
-        size_mm=tuple(ws.vector("size_mm", 3, default=Workspace.size_mm, positive=True)),
-        voxel_mm=ws.number("voxel_mm", default=Workspace.voxel_mm, positive=True),
+    ws = top.child("workspace", ("origin_mm", "size_mm", "voxel_mm"), default={})
+    workspace = ws.build(
+        None,
+        Workspace,
+        origin_mm=tuple(ws.numbers("origin_mm", (3,), default=Workspace.origin_mm)),
+        size_mm=tuple(ws.numbers("size_mm", (3,), default=Workspace.size_mm)),
+        voxel_mm=ws.number("voxel_mm", default=Workspace.voxel_mm),
     )
-    shapes = tuple(
-        _read_shape(item, path.parent)
-        for item in top.items(
-            "shapes", allowed={"name", "kind", "size_mm", "file", "scale", "pose", "role", "albedo"}
-        )
-    )
+    shapes = tuple(_read_shape(item, path.parent) for item in top.items("shapes", _SHAPE_KEYS))
     names = [s.name for s in shapes]
     for k, name in enumerate(names):
         if name in names[:k] or name == "target":
             top.fail(f"shapes[{k}].name", "a unique name other than 'target'", name)
-    target = None
-    if top.has("target"):
-        target = _read_target(
-            top.child(
-                "target",
-                allowed={
-                    "kind",
-                    "inner_corners",
-                    "square_mm",
-                    "marker_mm",
-                    "dictionary",
-                    "margin_mm",
-                    "pose",
-                },
-            )
-        )
+    target = _read_target(top.child("target", _TARGET_KEYS)) if top.has("target") else None
     return Scene(
         name=top.text("name"),
         seed=top.integer("seed", default=0),
@@ -234,5 +245,5 @@ def load_scene(path: str | Path) -> Scene:
         imaging=top.mapping("imaging", default={}),
         path=top.mapping("path"),
         source=path,
-        raw=data,
+        raw=top.data,
     )

@@ -30,10 +30,10 @@ from stripescan.triangulation.geometry import (
     MIN_INCIDENCE_DEG,
     PlaneInCamera,
     stripe_points,
-    transform_points,
 )
 from stripescan.triangulation.stripes import REJECT_NAMES, StripeSettings, extract_stripe
 from stripescan.triangulation.voxels import Lattice, VoxelGrid
+from stripescan.utils.transforms import transform_points
 
 
 @dataclass(frozen=True)

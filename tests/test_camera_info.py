@@ -1,6 +1,5 @@
 """Tests of calibration.camera_info: ROS camera_info files, read by PyYAML and by OpenCV."""
 
-import os
 import string
 import tempfile
 from pathlib import Path
@@ -12,14 +11,9 @@ import yaml
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from stripescan.calibration import camera_info
 from stripescan.calibration.camera import DISTORTION_MODELS, CameraModel
-from stripescan.calibration.camera_info import (
-    read_camera_info,
-    write_camera_info,
-    write_text_atomic,
-)
-from stripescan.calibration.errors import CalibrationFileError
+from stripescan.calibration.camera_info import read_camera_info, write_camera_info
+from stripescan.utils.validation import FieldError
 
 # Numbers whose YAML spelling is easy to get wrong: exponents ("1e-05" is a string to PyYAML),
 # values repr prints in 17 digits, a negative zero.
@@ -201,7 +195,7 @@ def test_bad_fields_name_the_file_and_the_field(tmp_path, field, value, field_in
     document = yaml.safe_load(path.read_text())
     _set(document, field, value)
     path.write_text(yaml.safe_dump(document, default_flow_style=None))
-    with pytest.raises(CalibrationFileError) as caught:
+    with pytest.raises(FieldError) as caught:
         read_camera_info(path)
     message = str(caught.value)
     assert message.startswith(f"{path}: field '{field_in_message}': expected")
@@ -216,29 +210,6 @@ def test_bad_fields_name_the_file_and_the_field(tmp_path, field, value, field_in
 def test_bad_documents_name_the_file(tmp_path, text, words):
     path = tmp_path / "cam0.yaml"
     path.write_text(text)
-    with pytest.raises(CalibrationFileError, match=words) as caught:
+    with pytest.raises(FieldError, match=words) as caught:
         read_camera_info(path)
     assert str(caught.value).startswith(f"{path}: expected")
-
-
-def test_atomic_write_leaves_only_the_final_file(tmp_path):
-    path = tmp_path / "cam0.yaml"
-    write_text_atomic(path, "old\n")
-    write_text_atomic(path, "new\n")
-    assert path.read_text() == "new\n"
-    assert os.listdir(tmp_path) == ["cam0.yaml"]
-    assert path.stat().st_mode & 0o777 == 0o644
-
-
-def test_failed_write_keeps_the_old_file_and_no_temporary(tmp_path, monkeypatch):
-    path = tmp_path / "cam0.yaml"
-    path.write_text("old\n")
-
-    def fail(*_):
-        raise OSError("disk full")
-
-    monkeypatch.setattr(camera_info.os, "replace", fail)
-    with pytest.raises(OSError, match="disk full"):
-        write_camera_info(CameraModel.from_fov("cam0", 640, 480, 60.0), path)
-    assert path.read_text() == "old\n"
-    assert os.listdir(tmp_path) == ["cam0.yaml"]

@@ -10,14 +10,13 @@ from scipy.spatial.transform import Rotation
 
 from stripescan.calibration.camera import CameraModel
 from stripescan.calibration.rig import LaserPlane
-from stripescan.calibration.transforms import pose_to_matrix
 from stripescan.triangulation.geometry import (
     PlaneInCamera,
     intersect_rays,
     mm_per_px,
     stripe_points,
-    transform_points,
 )
+from stripescan.utils.transforms import pose_to_matrix, transform_points
 
 CAMERA = CameraModel.from_fov("cam0", 640, 480, 60.0, dist=[-0.08, 0.02, 0.001, -0.001, 0.0])
 

@@ -10,7 +10,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from stripescan.calibration.handeye import METHODS, calibrate_handeye, target_spread
-from stripescan.calibration.transforms import invert, is_rigid, pose_to_matrix
+from stripescan.utils.transforms import invert, is_rigid, pose_to_matrix
 from tests.test_laser_planes import calibration_session
 
 

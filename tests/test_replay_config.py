@@ -5,13 +5,13 @@ from __future__ import annotations
 import pytest
 import yaml
 
-from stripescan.fields import SceneFileError
 from stripescan.replay_config import (
     ReplayConfig,
     default_config_text,
     gng_defaults,
     load_replay_config,
 )
+from stripescan.utils.validation import FieldError
 
 
 def _write(tmp_path, text: str):
@@ -71,7 +71,7 @@ def test_a_partial_file_changes_only_what_it_names(tmp_path):
 )
 def test_a_bad_value_names_the_file_and_the_key(tmp_path, text, field, expected):
     path = _write(tmp_path, text)
-    with pytest.raises(SceneFileError) as error:
+    with pytest.raises(FieldError) as error:
         load_replay_config(path)
     assert error.value.field == field
     assert expected in str(error.value) and str(path) in str(error.value)

@@ -1,4 +1,4 @@
-"""Tests of calibration.rig (the rig and rig.yaml) and calibration.transforms."""
+"""Tests of calibration.rig: the rig and rig.yaml."""
 
 import copy
 import tempfile
@@ -12,56 +12,9 @@ from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from stripescan.calibration.camera import CameraModel
-from stripescan.calibration.errors import CalibrationFileError
 from stripescan.calibration.rig import LaserPlane, Rig, load_rig, save_rig
-from stripescan.calibration.transforms import invert, is_rigid, matrix_to_pose, pose_to_matrix
-
-# --- transforms ------------------------------------------------------------------------------
-
-
-def test_pose_matrix_round_trip_and_canonical_quaternion():
-    rng = np.random.default_rng(3)
-    for quaternion in Rotation.random(50, random_state=rng).as_quat():
-        position = rng.uniform(-1000.0, 1000.0, 3)
-        T = pose_to_matrix(position, quaternion)
-        assert is_rigid(T)
-        position_back, quaternion_back = matrix_to_pose(T)
-        np.testing.assert_array_equal(position_back, position)
-        assert quaternion_back[3] >= 0.0
-        # q and -q are one rotation: compare up to sign.
-        sign = np.sign(quaternion @ quaternion_back)
-        np.testing.assert_allclose(quaternion_back, sign * quaternion, atol=1e-12)
-
-
-def test_pose_to_matrix_by_hand():
-    # 90 degrees about z: x -> y.
-    T = pose_to_matrix([1.0, 2.0, 3.0], [0.0, 0.0, np.sqrt(0.5), np.sqrt(0.5)])
-    np.testing.assert_allclose(T @ [1.0, 0.0, 0.0, 1.0], [1.0, 3.0, 3.0, 1.0], atol=1e-15)
-
-
-def test_invert():
-    T = pose_to_matrix([10.0, -20.0, 30.0], Rotation.from_euler("xyz", [0.3, -1.2, 2.0]).as_quat())
-    np.testing.assert_allclose(invert(T) @ T, np.eye(4), atol=1e-14)
-    np.testing.assert_allclose(invert(T), np.linalg.inv(T), atol=1e-12)
-
-
-@pytest.mark.parametrize(
-    "T",
-    [
-        np.diag([1.0, 1.0, -1.0, 1.0]),  # a reflection
-        np.diag([1.0 + 1e-5, 1.0, 1.0, 1.0]),  # a scale
-        np.vstack([np.eye(4)[:3], [0.0, 0.0, 1e-3, 1.0]]),  # not affine
-        np.full((4, 4), np.nan),
-        np.eye(3),
-    ],
-)
-def test_is_rigid_rejects(T):
-    assert not is_rigid(T)
-
-
-def test_is_rigid_accepts_within_tolerance():
-    assert is_rigid(np.diag([1.0 + 1e-7, 1.0, 1.0, 1.0]))
-
+from stripescan.utils.transforms import pose_to_matrix
+from stripescan.utils.validation import FieldError
 
 # --- the rig in memory -----------------------------------------------------------------------
 
@@ -267,7 +220,7 @@ def test_an_error_in_a_camera_file_names_that_file(tmp_path):
     save_rig(make_rig(), tmp_path / "rig.yaml")
     camera_file = tmp_path / "cam1.yaml"
     camera_file.write_text(camera_file.read_text().replace("rows: 3", "rows: 2", 1))
-    with pytest.raises(CalibrationFileError) as caught:
+    with pytest.raises(FieldError) as caught:
         load_rig(tmp_path / "rig.yaml")
     assert str(caught.value).startswith(f"{camera_file}: field 'camera_matrix.rows'")
 
@@ -439,7 +392,7 @@ def test_bad_rig_files_name_the_file_and_the_field(tmp_path, case):
     change(document)
     assert document != original
     path.write_text(yaml.safe_dump(document, default_flow_style=None, allow_unicode=True))
-    with pytest.raises(CalibrationFileError) as caught:
+    with pytest.raises(FieldError) as caught:
         load_rig(path)
     message = str(caught.value)
     assert message.startswith(f"{path}: field '{field}': expected"), message
@@ -460,6 +413,6 @@ def test_stripe_orientation_defaults_to_vertical(tmp_path):
 def test_bad_rig_documents_name_the_file(tmp_path, text):
     path = tmp_path / "rig.yaml"
     path.write_text(text)
-    with pytest.raises(CalibrationFileError) as caught:
+    with pytest.raises(FieldError) as caught:
         load_rig(path)
     assert str(caught.value).startswith(f"{path}: expected")

@@ -7,8 +7,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from stripescan.calibration.errors import CalibrationFileError
 from stripescan.rig_config import load_rig_config
+from stripescan.utils.validation import FieldError
 from tests.conftest import ROOT
 
 RIGS = ROOT / "fixtures" / "rigs"
@@ -72,7 +72,7 @@ def _set(path: str, value):
 )
 def test_mistakes_name_the_file_and_field(tmp_path, edit, message):
     path = _variant(tmp_path, edit)
-    with pytest.raises(CalibrationFileError) as error:
+    with pytest.raises(FieldError) as error:
         load_rig_config(path)
     assert str(error.value).startswith(str(path)), str(error.value)
     assert message in str(error.value)
@@ -82,7 +82,7 @@ def test_cameras_must_be_those_of_the_calibration(tmp_path):
     def rename(data):
         data["cameras"][1]["id"] = "left"
 
-    with pytest.raises(CalibrationFileError, match=r"field 'cameras': expected the cameras of"):
+    with pytest.raises(FieldError, match=r"field 'cameras': expected the cameras of"):
         load_rig_config(_variant(tmp_path, rename))
 
 

@@ -11,12 +11,12 @@ import pytest
 import yaml
 
 from stripescan.calibration.rig import load_rig
-from stripescan.calibration.transforms import invert
 from stripescan.drivers.session import SessionReader
-from stripescan.fields import SceneFileError
 from stripescan.scene import load_scene
 from stripescan.simulator.record import STRIPES_FILE, VOXELS_FILE, simulate
 from stripescan.truth import read_true_stripes
+from stripescan.utils.transforms import invert
+from stripescan.utils.validation import FieldError
 from tests.simulated import floor_and, short_scene
 
 
@@ -184,7 +184,7 @@ def test_scene_errors_name_the_file_and_field(tmp_path, edit, field):
     scene = yaml.safe_load(path.read_text())
     edit(scene)
     path.write_text(yaml.safe_dump(scene))
-    with pytest.raises(SceneFileError) as err:
+    with pytest.raises(FieldError) as err:
         load_scene(path)
     assert err.value.field == field
     assert str(path) in str(err.value) and field in str(err.value)

@@ -15,7 +15,7 @@ from stripescan.calibration.intrinsics import (
 from stripescan.calibration.rig import load_rig
 from stripescan.calibration.stereo import calibrate_stereo, pairs_from_session
 from stripescan.calibration.targets import Board, Detection, ViewSet, detect_views, load_board
-from stripescan.calibration.transforms import invert
+from stripescan.utils.transforms import invert
 from tests.conftest import ROOT, SESSIONS, SHARED_DATA
 
 OPENCV_STEREO = SHARED_DATA / "opencv_stereo"

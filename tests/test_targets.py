@@ -7,7 +7,6 @@ import numpy as np
 import pytest
 
 from stripescan.calibration.camera import CameraModel
-from stripescan.calibration.errors import CalibrationFileError
 from stripescan.calibration.rig import load_rig
 from stripescan.calibration.targets import (
     Board,
@@ -18,6 +17,7 @@ from stripescan.calibration.targets import (
     load_board,
 )
 from stripescan.drivers.session import SessionReader
+from stripescan.utils.validation import FieldError
 from tests.conftest import ROOT, SESSIONS
 
 BOARDS = ROOT / "fixtures" / "boards"
@@ -85,7 +85,7 @@ def test_bundled_board_files() -> None:
 def test_board_file_errors_name_file_and_field(tmp_path, text: str, field: str) -> None:
     path = tmp_path / "board.yaml"
     path.write_text(text)
-    with pytest.raises(CalibrationFileError) as caught:
+    with pytest.raises(FieldError) as caught:
         load_board(path)
     assert caught.value.path == path
     assert caught.value.field == field

@@ -62,11 +62,6 @@ def stripe_points(
     return intersect_rays(camera.rays(pixels), plane, min_incidence_deg)
 
 
-def transform_points(T: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """Points (N, 3) mapped by the 4x4 rigid transform ``T`` (frames as its name says)."""
-    return points @ T[:3, :3].T + T[:3, 3]
-
-
 def mm_per_px(
     pixels: np.ndarray, camera: CameraModel, plane: PlaneInCamera, orientation: str
 ) -> np.ndarray:

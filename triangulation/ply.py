@@ -8,15 +8,14 @@ stored as: bool → uint8; uint8 and uint16 as they are; other integers → int3
 value fits (ValueError otherwise); float32 and float64 as they are, other floats → float64. Open3D
 chooses the order of the properties in the file, not the order of the fields.
 
-A file is written under a hidden temporary name in the destination folder, fsync'd and
-renamed, so a crash never leaves half a PLY under the final name.
+A file is written whole or not at all (``stripescan.utils.atomic_files``), so a crash never
+leaves half a PLY under the final name.
 """
 
 from __future__ import annotations
 
 import os
 import re
-import uuid
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -24,6 +23,7 @@ import numpy as np
 import open3d as o3d
 
 from stripescan.triangulation.voxels import Voxels
+from stripescan.utils.atomic_files import atomic_path
 
 # Open3D reads these PLY properties (and writes these attribute names) as positions, normals
 # and colours, so a field of that name would not come back as itself.
@@ -49,17 +49,10 @@ def write_points_ply(
     cloud.point.positions = o3d.core.Tensor(points.astype(np.float32))
     for name, values in fields.items():
         cloud.point[name] = o3d.core.Tensor(_stored(path, name, values, len(points))[:, None])
-    tmp = path.with_name(f".{path.stem}.{uuid.uuid4().hex}.tmp.ply")
-    try:
-        # The temporary name ends in .ply: Open3D picks the format by the extension.
-        if not o3d.t.io.write_point_cloud(str(tmp), cloud, write_ascii=False):
+    # The temporary name ends in .ply: Open3D picks the format by the extension.
+    with atomic_path(path, suffix=".ply") as temporary:
+        if not o3d.t.io.write_point_cloud(str(temporary), cloud, write_ascii=False):
             raise OSError(f"{path}: Open3D could not write the PLY file")
-        with open(tmp, "rb") as handle:
-            os.fsync(handle.fileno())
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-    _fsync_dir(path.parent)
 
 
 def write_voxels_ply(path: str | os.PathLike, voxels: Voxels) -> None:
@@ -112,12 +105,3 @@ def _stored(path: Path, name: str, values: np.ndarray, n: int) -> np.ndarray:
             )
         return values.astype(np.int32)
     raise ValueError(f"{path}: field {name!r} has dtype {kind}, expected integers or floats")
-
-
-def _fsync_dir(folder: Path) -> None:
-    # Makes the rename itself survive a power cut.
-    fd = os.open(folder, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)

@@ -10,7 +10,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from stripescan.fields import FieldReader
+from stripescan.utils.yaml_fields import FieldReader
 
 
 @dataclass(frozen=True)
@@ -54,11 +54,11 @@ class Imaging:
 def read_imaging(path: Path, data: Mapping[str, Any]) -> Imaging:
     """The imaging parameters of a scene's ``imaging`` mapping; defaults fill what is absent."""
     d = Imaging()
-    f = FieldReader(path, data, "imaging", allowed=set(Imaging.__dataclass_fields__))
+    f = FieldReader(path, data, "imaging", allowed=tuple(Imaging.__dataclass_fields__))
     supersample = f.integer("supersample", default=d.supersample)
     if supersample < 1 or supersample % 2 == 0:
         f.fail("supersample", "an odd whole number of at least 1", supersample)
-    direction = f.vector("ambient_direction", 3, default=d.ambient_direction)
+    direction = f.numbers("ambient_direction", (3,), default=d.ambient_direction)
     if np.linalg.norm(direction) == 0:
         f.fail("ambient_direction", "a non-zero vector", list(direction))
     return Imaging(

@@ -9,8 +9,9 @@ from typing import Any
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from stripescan.calibration.transforms import invert
-from stripescan.fields import FieldReader
+from stripescan.utils.transforms import invert
+from stripescan.utils.validation import FieldError
+from stripescan.utils.yaml_fields import FieldReader
 
 
 def look_at(
@@ -39,9 +40,9 @@ def _raster(path: FieldReader) -> list[np.ndarray]:
     height = path.number("height_mm", positive=True)
     tilt = np.radians(path.number("tilt_deg", default=0.0, low=-60.0, high=60.0))
     view = np.array([0.0, np.sin(tilt), -np.cos(tilt)])
-    x0, x1 = path.vector("x_mm", 2)
+    x0, x1 = path.numbers("x_mm", (2,))
     step = path.number("step_mm", positive=True)
-    rows = path.vector("y_mm")
+    rows = path.numbers("y_mm")
     xs = np.arange(x0, x1 + 1e-9 * abs(x1 - x0) + 1e-9, step)
     poses = []
     for r, y in enumerate(rows):
@@ -54,8 +55,8 @@ def _raster(path: FieldReader) -> list[np.ndarray]:
 def _views(path: FieldReader) -> list[np.ndarray]:
     """Sensor poses given one by one as position, look-at point and roll about the view axis."""
     poses = []
-    for view in path.items("views", allowed={"position_mm", "look_at_mm", "roll_deg"}):
-        position, target = view.vector("position_mm", 3), view.vector("look_at_mm", 3)
+    for view in path.items("views", allowed=("position_mm", "look_at_mm", "roll_deg")):
+        position, target = view.numbers("position_mm", (3,)), view.numbers("look_at_mm", (3,))
         if np.linalg.norm(target - position) < 1e-6:
             view.fail("look_at_mm", "a point away from position_mm", list(target))
         poses.append(
@@ -78,12 +79,12 @@ def scan_path(
     if kind == "raster":
         sensor_poses = _raster(
             FieldReader(
-                source, data, "path", {"kind", "height_mm", "tilt_deg", "x_mm", "step_mm", "y_mm"}
+                source, data, "path", ("kind", "height_mm", "tilt_deg", "x_mm", "step_mm", "y_mm")
             )
         )
     else:
-        sensor_poses = _views(FieldReader(source, data, "path", {"kind", "views"}))
+        sensor_poses = _views(FieldReader(source, data, "path", ("kind", "views")))
     if not sensor_poses:
-        raise ValueError(f"{source}: field 'path': expected at least one pose, got none")
+        raise FieldError("path", "at least one pose", "none", path=source)
     T_sensor_flange = invert(T_flange_sensor)
     return [T_world_sensor @ T_sensor_flange for T_world_sensor in sensor_poses]

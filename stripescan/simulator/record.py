@@ -14,7 +14,6 @@ import numpy as np
 import yaml
 
 from stripescan.calibration.rig import save_rig
-from stripescan.calibration.transforms import matrix_to_pose
 from stripescan.drivers.session import CameraSpec, SessionWriter
 from stripescan.scene import Scene
 from stripescan.simulator.imaging import read_imaging
@@ -22,6 +21,7 @@ from stripescan.simulator.poses import scan_path
 from stripescan.simulator.render import Renderer
 from stripescan.simulator.rig_model import read_sim_rig
 from stripescan.simulator.truth import StripeTruth, stripe_truth
+from stripescan.utils.transforms import matrix_to_pose
 
 # Simulated clock: sweeps start SWEEP_PERIOD_NS apart, frames within one FRAME_PERIOD_NS apart.
 SWEEP_PERIOD_NS = 200_000_000
@@ -153,11 +153,13 @@ def _write_truth(
                     ]
                 )
             start += len(truth)
-    ijk, inside = scene.workspace.voxel_index(all_points)
+    lattice = scene.workspace.lattice
+    ijk = lattice.index(all_points)
+    inside = scene.workspace.contains(ijk)
     voxel_ids, first, hits = np.unique(ijk[inside], axis=0, return_index=True, return_counts=True)
     shapes = scene.all_shapes()
     voxel_shapes = all_shapes[inside][first]
-    centres = scene.workspace.voxel_centres(voxel_ids)
+    centres = lattice.centres(voxel_ids)
     with open(folder / VOXELS_FILE, "w", newline="") as f:
         out = csv.writer(f)
         out.writerow(["i", "j", "k", "x", "y", "z", "hits", "shape", "role"])

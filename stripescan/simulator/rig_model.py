@@ -16,8 +16,8 @@ import numpy as np
 
 from stripescan.calibration.camera import CameraModel
 from stripescan.calibration.rig import LaserPlane, Rig
-from stripescan.fields import FieldReader
 from stripescan.simulator.poses import look_at
+from stripescan.utils.yaml_fields import FieldReader
 
 
 @dataclass(frozen=True, eq=False)
@@ -86,7 +86,7 @@ DEFAULT_DISTORTION = [-0.08, 0.02, 0.0, 0.0, 0.0]
 
 
 def _read_camera(item: FieldReader) -> tuple[CameraModel, np.ndarray]:
-    distortion = item.vector("distortion", default=DEFAULT_DISTORTION)
+    distortion = item.numbers("distortion", default=DEFAULT_DISTORTION)
     if len(distortion) not in (5, 8):
         item.fail(
             "distortion", "5 (plumb_bob) or 8 (rational_polynomial) coefficients", list(distortion)
@@ -99,16 +99,16 @@ def _read_camera(item: FieldReader) -> tuple[CameraModel, np.ndarray]:
         dist=distortion,
         distortion_model="plumb_bob" if len(distortion) == 5 else "rational_polynomial",
     )
-    position = item.vector("position_mm", 3)
-    target = item.vector("look_at_mm", 3)
+    position = item.numbers("position_mm", (3,))
+    target = item.numbers("look_at_mm", (3,))
     if np.linalg.norm(target - position) < 1e-6:
         item.fail("look_at_mm", "a point away from position_mm", list(target))
     return camera, look_at(position, target, x_hint=np.array([1.0, 0.0, 0.0]))
 
 
 def _read_laser(item: FieldReader) -> LaserProjector:
-    normal = item.vector("normal", 3)
-    direction = item.vector("direction", 3)
+    normal = item.numbers("normal", (3,))
+    direction = item.numbers("direction", (3,))
     normal, direction = normal / np.linalg.norm(normal), direction / np.linalg.norm(direction)
     if abs(normal @ direction) > 1e-6:
         item.fail(
@@ -116,7 +116,7 @@ def _read_laser(item: FieldReader) -> LaserProjector:
         )
     return LaserProjector(
         id=item.integer("id"),
-        origin=item.vector("origin_mm", 3),
+        origin=item.numbers("origin_mm", (3,)),
         normal=normal,
         direction=direction,
         fan_deg=item.number("fan_deg", default=70.0, low=1.0, high=179.0),
@@ -127,10 +127,10 @@ def _read_laser(item: FieldReader) -> LaserProjector:
 
 def read_sim_rig(path: Path, data: Mapping[str, Any]) -> SimRig:
     """The simulated head from a scene's ``rig`` mapping, defaults filling what is absent."""
-    rig = FieldReader(path, data, "rig", allowed={"name", "cameras", "lasers", "T_flange_sensor"})
-    cam_fields = {"name", "width", "height", "hfov_deg", "distortion", "position_mm", "look_at_mm"}
+    rig = FieldReader(path, data, "rig", allowed=("name", "cameras", "lasers", "T_flange_sensor"))
+    cam_fields = ("name", "width", "height", "hfov_deg", "distortion", "position_mm", "look_at_mm")
     cameras = [_read_camera(c) for c in rig.items("cameras", cam_fields, default=DEFAULT_CAMERAS)]
-    laser_fields = {
+    laser_fields = (
         "id",
         "origin_mm",
         "normal",
@@ -138,7 +138,7 @@ def read_sim_rig(path: Path, data: Mapping[str, Any]) -> SimRig:
         "fan_deg",
         "sheet_sigma_mm",
         "peak_dn",
-    }
+    )
     lasers = [
         _read_laser(item) for item in rig.items("lasers", laser_fields, default=DEFAULT_LASERS)
     ]
@@ -147,5 +147,7 @@ def read_sim_rig(path: Path, data: Mapping[str, Any]) -> SimRig:
         cameras=tuple(c for c, _ in cameras),
         T_sensor_cam=tuple(T for _, T in cameras),
         lasers=tuple(lasers),
-        T_flange_sensor=rig.pose("T_flange_sensor", default=DEFAULT_HAND_EYE),
+        T_flange_sensor=rig.pose(
+            "T_flange_sensor", default=DEFAULT_HAND_EYE, default_rotation_deg=(0, 0, 0)
+        ),
     )

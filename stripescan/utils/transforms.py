@@ -10,6 +10,14 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy.spatial.transform import Rotation
 
+UNIT_TOLERANCE = 1e-6
+"""How far from 1 the norm of a unit vector or quaternion given to the suite may be."""
+RIGID_TOLERANCE = 1e-6
+"""How far from rigid a given transform may be (each residual of :func:`rigidity_residuals`)."""
+RIGID_EXPECTED = (
+    f"a rigid transform (R^T R = I within {RIGID_TOLERANCE:g}, det R = +1, last row 0 0 0 1)"
+)
+
 
 def pose_to_matrix(position_mm: ArrayLike, quaternion_xyzw: ArrayLike) -> np.ndarray:
     """The 4x4 transform with translation ``position_mm`` (3,) and rotation ``quaternion_xyzw``.
@@ -52,7 +60,7 @@ def rigidity_residuals(T: ArrayLike) -> tuple[float, float, float]:
     return orthonormality, float(np.linalg.det(R)), last_row
 
 
-def is_rigid(T: ArrayLike, tol: float = 1e-6) -> bool:
+def is_rigid(T: ArrayLike, tol: float = RIGID_TOLERANCE) -> bool:
     """Whether ``T`` is a finite 4x4 rotation-plus-translation, each check within ``tol``.
 
     R^T R = I and a last row of 0 0 0 1 within ``tol``; det R > 0 then means det R = +1 within
@@ -79,3 +87,10 @@ def invert(T: ArrayLike) -> np.ndarray:
     inverse[:3, :3] = R_inv
     inverse[:3, 3] = -R_inv @ T[:3, 3]
     return inverse
+
+
+def transform_points(T: ArrayLike, points: ArrayLike) -> np.ndarray:
+    """Points (N, 3) mapped by the 4x4 rigid transform ``T``: from its right frame to its left
+    (``T_a_b`` takes points in frame b to frame a)."""
+    T = np.asarray(T, dtype=np.float64)
+    return np.asarray(points, dtype=np.float64) @ T[:3, :3].T + T[:3, 3]
