@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from stripescan.utils.validation import is_finite_real, is_int, is_positive_finite
+from stripescan.utils.validation import FieldError, is_finite_real, is_int, is_positive_finite
 
 FORMAT_VERSION = 1
 
@@ -45,19 +45,24 @@ _RESERVED_IDS = (CALIBRATION_DIR, TRUTH_DIR)
 QUATERNION_NORM_TOLERANCE = 1e-4
 
 
-class SessionFormatError(ValueError):
+class SessionFormatError(FieldError):
     """A session (or a frame about to be written into one) breaks the format.
 
-    The message names the file, the field or line, what was expected and what was found.
+    A :class:`FieldError` whose ``path`` is where the problem is (a file, with its line where
+    there is one), and whose message reads ``where: field: expected …, found …``, the form the
+    session format has always used.
     """
+
+    def _message(self) -> str:
+        return f"{self.path}: {self.field}: expected {self.expected}, found {self.got}"
 
 
 def format_error(where: object, field: str, expected: str, found: str) -> SessionFormatError:
-    """Build the one message shape every format error uses: ``where: field: expected …, found …``.
+    """The session format's error: ``where: field: expected …, found …``.
 
     ``found`` is text: pass ``repr(value)`` for a raw value, a description otherwise.
     """
-    return SessionFormatError(f"{where}: {field}: expected {expected}, found {found}")
+    return SessionFormatError(field, expected, found, path=str(where))
 
 
 @dataclass(frozen=True)

@@ -322,7 +322,9 @@ def _cameras(info: dict, path: Path) -> tuple[CameraSpec, ...]:
         try:
             cameras.append(CameraSpec(**{key: entry[key] for key in _CAMERA_KEYS}))
         except SessionFormatError as error:
-            raise SessionFormatError(f"{path}: {field}: {error}") from None
+            raise format_error(
+                f"{path}: {field}: {error.path}", error.field, error.expected, error.got
+            ) from None
     ids = [camera.id for camera in cameras]
     if len(set(ids)) != len(ids):
         raise format_error(path, "cameras", "distinct camera ids", repr(ids))
