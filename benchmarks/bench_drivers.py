@@ -16,8 +16,8 @@ from pathlib import Path
 import numpy as np
 
 from benchmarks.figures import Figure
-from stripescan.drivers.board_emulator import BoardEmulator
-from stripescan.drivers.laser_board import SerialLaserBoard
+from stripescan.drivers.boards.board_dialects import BOARD_DIALECTS
+from stripescan.drivers.emulator.board_emulator import BoardEmulator
 from stripescan.drivers.session import SessionReader, SessionWriter
 from stripescan.rig_config import load_rig_config
 from stripescan.scan import scan
@@ -30,7 +30,7 @@ ROUND_TRIPS = 300
 
 def _round_trip_ms(dialect: str) -> float:
     with BoardEmulator(dialect=dialect) as emulator:
-        with SerialLaserBoard(emulator.device, dialect=dialect) as board:
+        with BOARD_DIALECTS.make(dialect, emulator.device) as board:
             board.arm()
             started = time.perf_counter()
             for k in range(ROUND_TRIPS):

@@ -12,11 +12,11 @@ import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 
-from stripescan.drivers.camera import Camera, Frame
-from stripescan.drivers.laser_board import LaserBoard
-from stripescan.drivers.poses import Pose, PoseSource
-from stripescan.drivers.session_format import AMBIENT_LASER
-from stripescan.drivers.session_writer import SessionWriter
+from stripescan.drivers.boards.laser_board import LaserBoard
+from stripescan.drivers.cameras.camera import Camera, Frame
+from stripescan.drivers.pose_sources import Pose, PoseSource
+from stripescan.drivers.session.session_format import AMBIENT_LASER
+from stripescan.drivers.session.session_writer import SessionWriter
 
 
 @dataclass(frozen=True)
@@ -29,7 +29,7 @@ class SweepFrame:
     pose: Pose
 
 
-class ScanRig:
+class Sweeper:
     """Cameras, a laser board and a pose source, run together as sweeps.
 
     ``lasers`` are the board's laser ids in the order a sweep switches them; ``settle_s`` is
@@ -49,15 +49,15 @@ class ScanRig:
         interval_s: float = 0.0,
     ) -> None:
         if not cameras:
-            raise ValueError("ScanRig: at least one camera is needed")
+            raise ValueError("Sweeper: at least one camera is needed")
         ids = [camera.id for camera in cameras]
         if len(set(ids)) != len(ids):
-            raise ValueError(f"ScanRig: camera ids must be distinct, got {ids}")
+            raise ValueError(f"Sweeper: camera ids must be distinct, got {ids}")
         unknown = [laser for laser in lasers if laser not in board.lasers]
         if unknown:
-            raise ValueError(f"ScanRig: lasers {unknown} are not on the board {board.lasers}")
+            raise ValueError(f"Sweeper: lasers {unknown} are not on the board {board.lasers}")
         if settle_s < 0 or interval_s < 0:
-            raise ValueError("ScanRig: settle_s and interval_s are times (s) >= 0")
+            raise ValueError("Sweeper: settle_s and interval_s are times (s) >= 0")
         self.cameras = tuple(cameras)
         self.board = board
         self.poses = poses

@@ -26,7 +26,7 @@ from stripescan.calibration.rig import Rig, save_rig
 from stripescan.calibration.stereo import calibrate_stereo, pairs_from_session
 from stripescan.calibration.targets import Board, ViewSet, board_pose, detect_views
 from stripescan.drivers.session import FrameRecord, SessionReader
-from stripescan.drivers.session_format import AMBIENT_LASER
+from stripescan.drivers.session.session_format import AMBIENT_LASER
 
 # OpenCV's classic chessboard detector with an 11x11 corner refinement: findChessboardCornersSB
 # reads the simulated boards' focal lengths 0.3 % long, this 0.03 %, and it reproduces OpenCV's

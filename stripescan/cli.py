@@ -12,6 +12,9 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from stripescan import __version__
+from stripescan.calibrate import STEPS
+from stripescan.drivers.emulator.board_emulator import FIRMWARES
+from stripescan.triangulation.stripes import METHODS, StripeSettings
 
 
 def _simulate(args: argparse.Namespace) -> int:
@@ -63,8 +66,8 @@ def _info(args: argparse.Namespace) -> int:
 
 
 def _scan(args: argparse.Namespace) -> int:
-    from stripescan.drivers.camera import CameraError
-    from stripescan.drivers.laser_board import BoardError
+    from stripescan.drivers.boards.laser_board import BoardError
+    from stripescan.drivers.cameras.camera import CameraError
     from stripescan.progress import ProgressBar
     from stripescan.rig_config import load_rig_config
     from stripescan.scan import Terminated, scan
@@ -431,7 +434,7 @@ def _devices(args: argparse.Namespace) -> int:
 
 
 def _emulate_board(args: argparse.Namespace) -> int:
-    from stripescan.drivers.board_emulator import BoardEmulator
+    from stripescan.drivers.emulator.board_emulator import BoardEmulator
 
     def terminate(signum: int, frame: object) -> None:
         raise KeyboardInterrupt
@@ -548,7 +551,7 @@ def build_parser() -> argparse.ArgumentParser:
     tri.add_argument("session", type=Path, metavar="SESSION", help="the session folder")
     tri.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
     tri.add_argument(
-        "--method", choices=("com", "gaussian", "steger"), default="gaussian",
+        "--method", choices=METHODS, default=StripeSettings.method,
         help="stripe centre method (default gaussian)",
     )  # fmt: skip
     tri.add_argument("--voxel-mm", type=float, default=10.0, help="voxel size, mm (default 10)")
@@ -662,7 +665,7 @@ def build_parser() -> argparse.ArgumentParser:
         "each quality figure with its gate. The rig is written to RIG_DIR (rig.yaml and one "
         "camera_info per camera) only when every gate passes; otherwise exit 1.",
     )
-    cal.add_argument("step", choices=("intrinsics", "stereo", "lasers", "handeye", "all"))
+    cal.add_argument("step", choices=(*STEPS, "all"))
     cal.add_argument("--session", type=Path, help="the calibration session")
     cal.add_argument("--images", type=Path, metavar="DIR", help="intrinsics from a folder")
     cal.add_argument("--camera", help="the camera's name, with --images")
@@ -697,7 +700,7 @@ def build_parser() -> argparse.ArgumentParser:
         "device path (point a rig file's board.port or `scan --board` at it); then print "
         "every laser change until Ctrl-C or SIGTERM.",
     )
-    emulate.add_argument("--dialect", choices=("stripescan", "horus"), default="stripescan")
+    emulate.add_argument("--dialect", choices=tuple(FIRMWARES), default="stripescan")
     emulate.add_argument("--lasers", type=int, default=3, help="laser outputs (default 3)")
     emulate.add_argument("--watchdog-ms", type=int, default=500, help="watchdog period, ms")
     emulate.add_argument("--max-on-ms", type=int, default=2000, help="maximum on-time, ms")

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import yaml
 
-from stripescan.drivers.session_format import FRAMES_CSV, SESSION_YAML
+from stripescan.drivers.session.session_format import FRAMES_CSV, SESSION_YAML
 
 REPORT_YAML = "report.yaml"
 

@@ -35,7 +35,7 @@ import numpy as np
 from stripescan import __version__, pictures
 from stripescan.calibration.rig import Rig, load_rig
 from stripescan.drivers.session import SessionReader
-from stripescan.drivers.session_format import AMBIENT_LASER
+from stripescan.drivers.session.session_format import AMBIENT_LASER
 from stripescan.modeling.cad import CadModel
 from stripescan.modelling import (
     Modelling,

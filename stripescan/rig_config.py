@@ -8,7 +8,7 @@ Paths inside the file are relative to the file's folder. Layout (times in ms, ex
     lasers: [0, 1, 2]               # switched in this order in every sweep
     cameras:
     - id: cam0
-      backend: v4l2                 # v4l2 | playback
+      backend: v4l2                 # a camera backend: playback | v4l2
       device: /dev/v4l/by-id/usb-Example_Cam_0001-video-index0
       width: 640
       height: 480
@@ -16,58 +16,70 @@ Paths inside the file are relative to the file's folder. Layout (times in ms, ex
       exposure_us: 4000
     board:
       port: /dev/ttyACM0            # a device path or a pyserial URL
-      dialect: stripescan           # stripescan | horus
+      dialect: stripescan           # a board dialect: stripescan | horus
     sweep: {settle_ms: 30, interval_ms: 0, count: 20}
     poses: {source: fixed, pose: {position_mm: [0, 0, 1000], rotation_deg: [180, 0, 0]}}
 
-Camera options per backend: ``v4l2`` takes ``device`` and optionally ``open_attempts``,
-``read_timeout_s``, ``stale_frames``, ``buffer_size``; ``playback`` takes ``session`` and
-optionally ``source_camera``. Board options: ``baudrate``, ``timeout_s``, ``retries``,
-``watchdog_ms``, ``max_on_ms``. Pose sources: ``fixed`` (``pose``), ``log`` (``file``, a CSV
+A camera's other keys are its backend's options, and the board's other keys its dialect's: the
+keyword arguments of the backend's constructor (``CAMERA_BACKENDS`` and ``BOARD_DIALECTS`` list
+the backends; ``stripescan.drivers.backends`` says how the options are read off them). So
+``v4l2`` takes ``device`` and optionally ``open_attempts``, ``read_timeout_s``,
+``stale_frames``, ``buffer_size``, ``reopen_delay_s``; ``playback`` takes ``session`` and
+optionally ``source_camera``, ``start_frame``; a board takes ``baudrate``, ``timeout_s``,
+``retries``, ``watchdog_ms``, ``max_on_ms``, ``heartbeat_s``. A path option is relative to the
+rig file's folder. Pose sources: ``fixed`` (``pose``), ``log`` (``file``, a CSV
 ``t_ns,x,y,z,qx,qy,qz,qw``, and ``clock_offset_ns``), ``session`` (``session``: the poses a
 recorded session was taken at).
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from stripescan.calibration.rig import Rig, load_rig
-from stripescan.drivers.poses import FixedPose, PoseLog, PoseSource
-from stripescan.drivers.session_format import PIXEL_FORMATS
+from stripescan.drivers.backends import Backends, Option
+from stripescan.drivers.boards.board_dialects import BOARD_DIALECTS
+from stripescan.drivers.boards.laser_board import LaserBoard
+from stripescan.drivers.cameras.camera import Camera
+from stripescan.drivers.cameras.camera_backends import CAMERA_BACKENDS
+from stripescan.drivers.pose_sources import FixedPose, PoseLog, PoseSource
+from stripescan.drivers.session.session_format import PIXEL_FORMATS
 from stripescan.utils.transforms import matrix_to_pose
+from stripescan.utils.validation import FieldError, is_int, is_positive_finite, is_real
 from stripescan.utils.yaml_fields import FieldReader
 
 RIG_FORMAT_VERSION = 1
-CAMERA_BACKENDS = ("v4l2", "playback")
-DIALECTS = ("stripescan", "horus")
 POSE_SOURCES = ("fixed", "log", "session")
 
-_CAMERA_COMMON = ("id", "backend", "width", "height", "pixel_format", "exposure_us")
-_CAMERA_OPTIONS: dict[str, dict[str, type]] = {
-    "v4l2": {
-        "device": str,
-        "open_attempts": int,
-        "read_timeout_s": float,
-        "stale_frames": int,
-        "buffer_size": int,
-    },
-    "playback": {"session": Path, "source_camera": str},
-}
-_BOARD_OPTIONS = {
-    "baudrate": int,
-    "timeout_s": float,
-    "retries": int,
-    "watchdog_ms": int,
-    "max_on_ms": int,
+_TOP_KEYS = (
+    "format_version",
+    "name",
+    "calibration",
+    "lasers",
+    "cameras",
+    "board",
+    "sweep",
+    "poses",
+)
+_CAMERA_KEYS = ("id", "backend", "width", "height", "pixel_format", "exposure_us")
+_BOARD_KEYS = ("port", "dialect")
+_KIND_WORDS = {
+    bool: "true or false",
+    int: "an integer",
+    float: "a number",
+    str: "a non-empty string",
+    Path: "a path (relative to the rig file's folder)",
+    type(None): "null",
 }
 
 
 @dataclass(frozen=True)
 class CameraConfig:
-    """One camera: its id, backend, wanted settings and the backend's own options."""
+    """One camera: its id, backend (a name of ``CAMERA_BACKENDS``), the settings to apply
+    (pixels, a lossless pixel format, µs) and the backend's own options."""
 
     id: str
     backend: str
@@ -77,14 +89,33 @@ class CameraConfig:
     exposure_us: float
     options: dict[str, Any] = field(default_factory=dict)
 
+    def __post_init__(self) -> None:
+        for side in ("width", "height"):
+            if not is_int(getattr(self, side)) or getattr(self, side) <= 0:
+                raise FieldError(side, "a positive whole number (px)", getattr(self, side))
+        if self.pixel_format not in PIXEL_FORMATS:
+            expected = f"a lossless format, one of {', '.join(PIXEL_FORMATS)}"
+            raise FieldError("pixel_format", expected, self.pixel_format)
+        if not is_positive_finite(self.exposure_us):
+            raise FieldError("exposure_us", "a positive number (µs)", self.exposure_us)
+
+    def camera(self) -> Camera:
+        """The camera this describes, built, not opened."""
+        return CAMERA_BACKENDS.make(self.backend, self.id, **self.options)
+
 
 @dataclass(frozen=True)
 class BoardConfig:
-    """The laser board: serial port (path or pyserial URL), dialect and driver options."""
+    """The laser board: serial port (path or pyserial URL), dialect (a name of
+    ``BOARD_DIALECTS``) and the dialect's own options."""
 
     port: str | None  # None: to be given on the command line
     dialect: str
     options: dict[str, Any] = field(default_factory=dict)
+
+    def board(self, port: str, lasers: Sequence[int]) -> LaserBoard:
+        """The board this describes on ``port`` with ``lasers``, built, not opened."""
+        return BOARD_DIALECTS.make(self.dialect, port, lasers=lasers, **self.options)
 
 
 @dataclass(frozen=True)
@@ -125,10 +156,7 @@ class RigConfig:
 def load_rig_config(path: str | Path) -> RigConfig:
     """Read and validate a rig file (see the module docstring for its layout)."""
     path = Path(path)
-    top = FieldReader.load(
-        path,
-        ("format_version", "name", "calibration", "lasers", "cameras", "board", "sweep", "poses"),
-    )
+    top = FieldReader.load(path, _TOP_KEYS)
     top.format_version(RIG_FORMAT_VERSION)
     folder = path.parent
     calibration_path = folder / top.text("calibration")
@@ -155,7 +183,7 @@ def load_rig_config(path: str | Path) -> RigConfig:
         calibration=calibration,
         lasers=lasers,
         cameras=cameras,
-        board=_read_board(top.child("board", ("port", "dialect", *_BOARD_OPTIONS))),
+        board=_read_board(top.child("board"), folder),
         poses=_read_poses(top.child("poses"), folder),
         settle_s=sweep.number("settle_ms", default=30.0, low=0.0) / 1000.0,
         interval_s=sweep.number("interval_ms", default=0.0, low=0.0) / 1000.0,
@@ -175,40 +203,80 @@ def _read_lasers(top: FieldReader, calibration: Rig) -> tuple[int, ...]:
 
 
 def _read_camera(item: FieldReader, folder: Path) -> CameraConfig:
-    backend = item.choice("backend", CAMERA_BACKENDS)
-    options = _CAMERA_OPTIONS[backend]
-    unknown = sorted(set(item.data) - set(_CAMERA_COMMON) - set(options))
-    if unknown:
-        keys = sorted((*_CAMERA_COMMON, *options))
-        item.fail(unknown[0], f"a key of a {backend} camera: {keys}")
-    required = "device" if backend == "v4l2" else "session"
-    if not item.has(required):
-        item.fail(required, f"a value (a {backend} camera needs it)", "nothing")
-    return CameraConfig(
+    backend = item.choice("backend", tuple(CAMERA_BACKENDS))
+    return item.build(
+        None,
+        CameraConfig,
         id=item.text("id"),
         backend=backend,
-        width=_positive_int(item, "width"),
-        height=_positive_int(item, "height"),
-        pixel_format=item.choice("pixel_format", PIXEL_FORMATS, default="GREY"),
-        exposure_us=item.number("exposure_us", positive=True),
-        options=_typed_options(item, options, folder),
+        width=item.integer("width"),
+        height=item.integer("height"),
+        pixel_format=item.text("pixel_format", default="GREY"),
+        exposure_us=item.number("exposure_us"),
+        options=_options(item, CAMERA_BACKENDS, backend, f"{backend} camera", _CAMERA_KEYS, folder),
     )
 
 
-def _read_board(board: FieldReader) -> BoardConfig:
+def _read_board(board: FieldReader, folder: Path) -> BoardConfig:
+    dialect = board.choice("dialect", tuple(BOARD_DIALECTS), default="stripescan")
     return BoardConfig(
         port=board.text("port") if board.has("port") else None,
-        dialect=board.choice("dialect", DIALECTS, default="stripescan"),
-        options=_typed_options(board, _BOARD_OPTIONS, None),
+        dialect=dialect,
+        options=_options(board, BOARD_DIALECTS, dialect, f"{dialect} board", _BOARD_KEYS, folder),
     )
+
+
+def _options(
+    item: FieldReader,
+    backends: Backends,
+    name: str,
+    what: str,
+    common: tuple[str, ...],
+    folder: Path,
+) -> dict[str, Any]:
+    """The options of backend ``name`` (``what`` in messages) that ``item`` gives, each read as
+    a kind of value its constructor takes; ``common`` are the item's keys that are no option."""
+    options = backends.options(name)
+    unknown = [key for key in item.data if key not in common and key not in options]
+    if unknown:
+        item.fail(unknown[0], f"a key of a {what}: {sorted((*common, *options))}")
+    values = {}
+    for option in options.values():
+        if item.has(option.name):
+            values[option.name] = _option_value(item, option, folder)
+        elif option.required:
+            item.fail(option.name, f"a value (a {what} needs it)", "nothing")
+    return values
+
+
+def _option_value(item: FieldReader, option: Option, folder: Path) -> Any:
+    """The value of ``option`` in ``item``, as one of the kinds it takes; a path relative to
+    ``folder``, and given as a string, as a device path is."""
+    value, kinds = item.data[option.name], option.kinds
+    if value is None and type(None) in kinds:
+        return None
+    if isinstance(value, bool):
+        if bool in kinds:
+            return value
+    elif is_int(value) and int in kinds:
+        return int(value)
+    elif (is_real(value) or isinstance(value, str)) and float in kinds and str not in kinds:
+        return item.number(option.name)  # also a YAML 1.2 exponent float such as 1e-3
+    elif isinstance(value, str) and value:
+        if Path in kinds:
+            return str(folder / value)
+        if str in kinds:
+            return value
+    words = [word for kind, word in _KIND_WORDS.items() if kind in kinds]
+    item.fail(option.name, " or ".join(words), repr(value))
 
 
 def _read_poses(poses: FieldReader, folder: Path) -> PosesConfig:
     source = poses.choice("source", POSE_SOURCES)
-    allowed = {"fixed": {"pose"}, "log": {"file", "clock_offset_ns"}, "session": {"session"}}
-    unknown = sorted(set(poses.data) - {"source"} - allowed[source])
+    allowed = {"fixed": ("pose",), "log": ("file", "clock_offset_ns"), "session": ("session",)}
+    unknown = [key for key in poses.data if key != "source" and key not in allowed[source]]
     if unknown:
-        poses.fail(unknown[0], f"a key of a {source} pose source: {sorted(allowed[source])}")
+        poses.fail(unknown[0], f"a key of a {source} pose source: {list(allowed[source])}")
     if source == "fixed":
         position, quaternion = matrix_to_pose(poses.pose("pose", default_rotation_deg=(0, 0, 0)))
         return PosesConfig(source, pose=(*map(float, position), *map(float, quaternion)))
@@ -216,27 +284,3 @@ def _read_poses(poses: FieldReader, folder: Path) -> PosesConfig:
         offset = poses.integer("clock_offset_ns", default=0)
         return PosesConfig(source, path=folder / poses.text("file"), clock_offset_ns=offset)
     return PosesConfig(source, path=folder / poses.text("session"))
-
-
-def _positive_int(reader: FieldReader, key: str) -> int:
-    value = reader.integer(key)
-    if value <= 0:
-        reader.fail(key, "a positive whole number", value)
-    return value
-
-
-def _typed_options(reader: FieldReader, types: dict[str, type], folder: Path | None) -> dict:
-    """The optional keys of ``types`` present in ``reader``, each read as its type."""
-    options: dict[str, Any] = {}
-    for key, kind in types.items():
-        if not reader.has(key):
-            continue
-        if kind is int:
-            options[key] = reader.integer(key)
-        elif kind is float:
-            options[key] = reader.number(key, positive=True)
-        elif kind is Path:
-            options[key] = folder / reader.text(key)
-        else:
-            options[key] = reader.text(key)
-    return options

@@ -19,11 +19,10 @@ from pathlib import Path
 
 from stripescan import __version__
 from stripescan.calibration.rig import save_rig
-from stripescan.drivers.camera import Camera, make_camera
-from stripescan.drivers.laser_board import SerialLaserBoard
+from stripescan.drivers.cameras.camera import Camera
 from stripescan.drivers.session import CameraSpec, SessionReader, SessionWriter
-from stripescan.drivers.session_format import format_error
-from stripescan.drivers.sweep import ScanRig
+from stripescan.drivers.session.session_format import format_error
+from stripescan.drivers.sweep import Sweeper
 from stripescan.rig_config import CameraConfig, RigConfig
 
 
@@ -59,23 +58,23 @@ def scan(
     ``board_port`` overrides the rig file's board port (a device path or pyserial URL).
     """
     out = Path(out)
-    count = _sweep_count(config, sweeps)
+    cameras = [camera.camera() for camera in config.cameras]
+    count = _sweep_count(config, cameras, sweeps)
     port = board_port or config.board.port
     if port is None:
         raise ValueError(f"{config.path}: field 'board.port': no port in the rig file; give one")
     already = _resumable(config, out) if resume else {}
+    for camera in cameras:
+        camera.resume_after(already.get(camera.id, 0))
     start = time.monotonic()
     with ExitStack() as stack:
-        cameras = [stack.enter_context(_camera(camera, already)) for camera in config.cameras]
+        for camera in cameras:
+            stack.enter_context(camera)
         specs = [
             _configure(camera, wanted)
             for camera, wanted in zip(cameras, config.cameras, strict=True)
         ]
-        board = stack.enter_context(
-            SerialLaserBoard(
-                port, dialect=config.board.dialect, lasers=config.lasers, **config.board.options
-            )
-        )
+        board = stack.enter_context(config.board.board(port, config.lasers))
         poses = config.poses.open()
         board.arm()
         if resume:
@@ -83,7 +82,7 @@ def scan(
         else:
             writer = stack.enter_context(_new_session(config, out, specs))
             save_rig(config.calibration, writer.calibration_dir / "rig.yaml")
-        rig = ScanRig(
+        sweeper = Sweeper(
             cameras,
             board,
             poses,
@@ -91,7 +90,7 @@ def scan(
             settle_s=config.settle_s,
             interval_s=config.interval_s,
         )
-        written = rig.record(writer, count, progress)
+        written = sweeper.record(writer, count, progress)
         board.disarm()
     return ScanSummary(
         path=out,
@@ -103,16 +102,17 @@ def scan(
     )
 
 
-def _sweep_count(config: RigConfig, sweeps: int | None) -> int:
+def _sweep_count(config: RigConfig, cameras: list[Camera], sweeps: int | None) -> int:
+    """``sweeps``, else the rig file's count, else as many as the cameras' recordings hold."""
     if sweeps is not None:
         if sweeps < 1:
             raise ValueError(f"--sweeps: expected a whole number >= 1, got {sweeps}")
         return sweeps
     if config.sweeps is not None:
         return config.sweeps
-    recordings = [c.options["session"] for c in config.cameras if c.backend == "playback"]
-    if recordings and len(recordings) == len(config.cameras):
-        return min(len(SessionReader(path).sweeps()) for path in recordings)
+    recorded = [camera.recorded_sweeps() for camera in cameras]
+    if None not in recorded:
+        return min(recorded)
     raise ValueError(
         f"{config.path}: field 'sweep.count': expected how many sweeps to record "
         "(or give --sweeps), got nothing"
@@ -134,14 +134,6 @@ def _resumable(config: RigConfig, out: Path) -> dict[str, int]:
     for frame in session.frames:
         counts[frame.camera] += 1
     return counts
-
-
-def _camera(camera: CameraConfig, already: dict[str, int]) -> Camera:
-    options = dict(camera.options)
-    if camera.backend == "playback":
-        # A resumed recording continues where this camera's frames stopped.
-        options["start_frame"] = already.get(camera.id, 0)
-    return make_camera(camera.backend, camera.id, **options)
 
 
 def _configure(camera: Camera, wanted: CameraConfig) -> CameraSpec:

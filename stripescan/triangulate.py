@@ -19,7 +19,7 @@ import numpy as np
 
 from stripescan.calibration.rig import Rig, load_rig
 from stripescan.drivers.session import FrameRecord, SessionReader
-from stripescan.drivers.session_format import AMBIENT_LASER, SessionFormatError
+from stripescan.drivers.session.session_format import AMBIENT_LASER, SessionFormatError
 from stripescan.triangulation.consistency import (
     ANGLE_TOLERANCE_DEG,
     CONTRADICTED,

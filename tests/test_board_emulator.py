@@ -13,8 +13,9 @@ from pathlib import Path
 import pytest
 import serial
 
-from stripescan.drivers import laser_protocol as lp
-from stripescan.drivers.board_emulator import BoardEmulator, LaserEvent, read_event_log
+from stripescan.drivers.boards import horus_protocol as hp
+from stripescan.drivers.boards import stripescan_protocol as sp
+from stripescan.drivers.emulator.board_emulator import BoardEmulator, LaserEvent, read_event_log
 
 ROOT = Path(__file__).resolve().parents[1]
 MARGIN_S = 0.06  # scheduling slack allowed on top of a period the board must keep
@@ -38,11 +39,11 @@ def open_line(emu: BoardEmulator) -> serial.Serial:
 
 def ask(line: serial.Serial, body: str) -> str:
     """Send ``body`` framed as a command; the reply's body ("" if none came)."""
-    line.write(lp.frame(body))
+    line.write(sp.frame(body))
     reply = line.readline()
     assert reply.endswith(b"\n"), reply
-    parsed = lp.parse_reply(reply)
-    assert not isinstance(parsed, lp.Unparsable), reply
+    parsed = sp.parse_reply(reply)
+    assert not isinstance(parsed, sp.Unparsable), reply
     return reply[:-4].decode()
 
 
@@ -93,8 +94,8 @@ def test_doc_example_session_replays_byte_for_byte() -> None:
 
 def test_blank_lines_are_ignored_and_crlf_accepted(emulator: BoardEmulator) -> None:
     with open_line(emulator) as line:
-        line.write(b"\n\r\n" + lp.frame("1 HELLO")[:-1] + b"\r\n")
-        assert line.readline() == lp.frame("1 OK HELLO stripescan-emulator 1 3")
+        line.write(b"\n\r\n" + sp.frame("1 HELLO")[:-1] + b"\r\n")
+        assert line.readline() == sp.frame("1 OK HELLO stripescan-emulator 1 3")
         line.timeout = 0.1
         assert line.readline() == b""  # nothing for the blank lines
     assert emulator.commands() == ["1 HELLO*53"]
@@ -103,7 +104,7 @@ def test_blank_lines_are_ignored_and_crlf_accepted(emulator: BoardEmulator) -> N
 def test_too_long_a_line_is_refused_and_the_next_one_served(emulator: BoardEmulator) -> None:
     with open_line(emulator) as line:
         line.write(b"9" * 300 + b"\n")
-        assert line.readline() == lp.frame("0 ERR 8 line-too-long")
+        assert line.readline() == sp.frame("0 ERR 8 line-too-long")
         assert ask(line, "2 PING") == "2 OK PING 0 0"
 
 
@@ -153,7 +154,7 @@ def test_garbage_does_not_feed_the_watchdog(emulator: BoardEmulator) -> None:
         ask(line, "1 ARM")
         ask(line, "2 LASER 0")
         for _ in range(8):  # 0.4 s of noise, twice the watchdog period
-            line.write(b"2 LASER 0*00\n" + lp.frame("3 FIRE"))
+            line.write(b"2 LASER 0*00\n" + sp.frame("3 FIRE"))
             time.sleep(0.05)
     assert laser_events(emulator)[-1] == (0, "watchdog")
 
@@ -216,7 +217,7 @@ def test_survives_a_host_killed_mid_command(emulator: BoardEmulator) -> None:
     assert host.returncode == -9
     with open_line(emulator) as line:
         line.write(b"\n")  # what a host sends first: ends the dead host's partial line
-        assert line.readline() == lp.frame("0 ERR 5 checksum")
+        assert line.readline() == sp.frame("0 ERR 5 checksum")
         assert ask(line, "1 HELLO") == "1 OK HELLO stripescan-emulator 1 3"
     assert emulator.commands() == ["5 LAS", "1 HELLO*53"]
 
@@ -243,22 +244,22 @@ def test_injected_faults_hit_only_the_replies(emulator: BoardEmulator) -> None:
     with open_line(emulator) as line:
         line.timeout = 0.15
         emulator.drop_replies(1)
-        line.write(lp.frame("1 ARM"))
+        line.write(sp.frame("1 ARM"))
         assert line.readline() == b""
         assert emulator.armed  # executed all the same
         emulator.truncate_replies(2)
         for n in (2, 3):
-            line.write(lp.frame(f"{n} PING"))
+            line.write(sp.frame(f"{n} PING"))
             cut = line.readline()
-            assert not cut.endswith(b"\n") and lp.frame(f"{n} OK PING 1 0").startswith(cut)
+            assert not cut.endswith(b"\n") and sp.frame(f"{n} OK PING 1 0").startswith(cut)
         emulator.garble_replies(6)
         for n in range(4, 10):
-            line.write(lp.frame(f"{n} LASER 1"))
+            line.write(sp.frame(f"{n} LASER 1"))
             time.sleep(0.02)
             garbled = line.read(line.in_waiting)
             assert garbled.endswith(b"\n")
-            assert garbled != lp.frame(f"{n} OK LASER 1 2")
-            assert all(isinstance(lp.parse_reply(part), lp.Unparsable) for part in garbled.split())
+            assert garbled != sp.frame(f"{n} OK LASER 1 2")
+            assert all(isinstance(sp.parse_reply(part), sp.Unparsable) for part in garbled.split())
         assert ask(line, "10 LASER 1") == "10 OK LASER 1 2"
     assert emulator.mask == 2
 
@@ -305,7 +306,7 @@ def test_event_log_reader_skips_a_torn_row_and_refuses_other_files(tmp_path: Pat
 
 def test_horus_banner_after_ctrl_x(horus: BoardEmulator) -> None:
     with open_line(horus) as line:
-        line.write(lp.HORUS_RESET)
+        line.write(hp.HORUS_RESET)
         assert line.readline() == b"\r\n"
         assert line.readline() == b"Horus 0.2 ['$' for help]\r\n"
         line.timeout = 0.1

@@ -14,7 +14,7 @@ from stripescan.calibration.camera_info import read_camera_info
 from stripescan.calibration.rig import load_rig
 from stripescan.calibration.targets import load_board
 from stripescan.cli import main
-from stripescan.drivers.board_emulator import BoardEmulator
+from stripescan.drivers.emulator.board_emulator import BoardEmulator
 from stripescan.drivers.session import SessionReader
 from tests.conftest import ROOT, SESSIONS, SHARED_DATA
 

@@ -9,8 +9,7 @@ import sys
 import numpy as np
 import pytest
 
-from stripescan.drivers.camera import (
-    CAMERA_BACKENDS,
+from stripescan.drivers.cameras.camera import (
     Camera,
     CameraConfigError,
     CameraDisconnected,
@@ -19,9 +18,8 @@ from stripescan.drivers.camera import (
     Frame,
     PlaybackExhausted,
     PlaybackMismatch,
-    camera_class,
-    make_camera,
 )
+from stripescan.drivers.cameras.camera_backends import CAMERA_BACKENDS
 from tests.conftest import ROOT, SESSIONS
 
 
@@ -53,11 +51,11 @@ class Recorder(Camera):
 
 
 def test_backends_are_found_by_name():
-    from stripescan.drivers.playback_camera import PlaybackCamera
-    from stripescan.drivers.v4l2_camera import V4L2Camera
+    from stripescan.drivers.cameras.playback_camera import PlaybackCamera
+    from stripescan.drivers.cameras.v4l2_camera import V4L2Camera
 
-    assert camera_class("v4l2") is V4L2Camera
-    assert camera_class("playback") is PlaybackCamera
+    assert CAMERA_BACKENDS.load("v4l2") is V4L2Camera
+    assert CAMERA_BACKENDS.load("playback") is PlaybackCamera
     assert set(CAMERA_BACKENDS) == {"v4l2", "playback"}
 
 
@@ -65,35 +63,39 @@ def test_an_unknown_backend_lists_the_choices():
     with pytest.raises(
         ValueError, match="unknown camera backend 'usb'; choose one of: playback, v4l2"
     ):
-        camera_class("usb")
+        CAMERA_BACKENDS.load("usb")
 
 
 def test_backends_are_imported_only_when_asked_for():
     code = (
-        "import sys, stripescan.drivers.camera as c\n"
-        "backends = ('stripescan.drivers.v4l2_camera', 'stripescan.drivers.playback_camera')\n"
-        "loaded = [m for m in ('cv2', *backends) if m in sys.modules]\n"
+        "import sys\n"
+        "from stripescan.drivers.cameras.camera_backends import CAMERA_BACKENDS\n"
+        "cameras = 'stripescan.drivers.cameras.'\n"
+        "loaded = [m for m in ('cv2', cameras + 'v4l2_camera', cameras + 'playback_camera')"
+        " if m in sys.modules]\n"
         "assert not loaded, loaded\n"
-        "c.camera_class('playback')\n"
-        "assert 'stripescan.drivers.playback_camera' in sys.modules\n"
-        "assert 'stripescan.drivers.v4l2_camera' not in sys.modules\n"
+        "CAMERA_BACKENDS.load('playback')\n"
+        "assert 'stripescan.drivers.cameras.playback_camera' in sys.modules\n"
+        "assert 'stripescan.drivers.cameras.v4l2_camera' not in sys.modules\n"
     )
     subprocess.run([sys.executable, "-c", code], cwd=ROOT, check=True)
 
 
 def test_make_camera_constructs_without_opening():
-    camera = make_camera("playback", "cam0", session=SESSIONS / "fig10", start_frame=3)
+    camera = CAMERA_BACKENDS.make("playback", "cam0", session=SESSIONS / "fig10", start_frame=3)
     assert camera.id == "cam0"
     with pytest.raises(CameraError, match="not open"):
         _ = camera.remaining
     opened = []
-    make_camera("v4l2", "cam1", device=0, capture_factory=lambda *args: opened.append(args))
+    CAMERA_BACKENDS.make(
+        "v4l2", "cam1", device=0, capture_factory=lambda *args: opened.append(args)
+    )
     assert opened == []
 
 
 def test_options_a_backend_does_not_take_are_refused():
     with pytest.raises(TypeError):
-        make_camera("playback", "cam0", device="/dev/video0")
+        CAMERA_BACKENDS.make("playback", "cam0", device="/dev/video0")
 
 
 def test_the_context_manager_opens_and_closes_even_on_error():

@@ -13,7 +13,7 @@ import time
 
 import pytest
 
-from stripescan.drivers.laser_board import SerialLaserBoard
+from stripescan.drivers.boards.board_dialects import BOARD_DIALECTS
 
 PORT = os.environ.get("STRIPESCAN_TEST_BOARD", "/dev/ttyACM0")
 DIALECT = os.environ.get("STRIPESCAN_TEST_DIALECT", "stripescan")
@@ -22,7 +22,7 @@ pytestmark = pytest.mark.hardware
 
 
 def test_each_laser_switches_on_alone_and_off():
-    with SerialLaserBoard(PORT, dialect=DIALECT) as board:
+    with BOARD_DIALECTS.make(DIALECT, PORT) as board:
         board.arm()
         for laser in board.lasers:
             assert board.set_laser(laser) == 1 << laser
@@ -33,7 +33,7 @@ def test_each_laser_switches_on_alone_and_off():
 
 
 def test_heartbeats_keep_a_laser_on_past_the_watchdog_period():
-    with SerialLaserBoard(PORT, dialect=DIALECT, watchdog_ms=300) as board:
+    with BOARD_DIALECTS.make(DIALECT, PORT, watchdog_ms=300) as board:
         board.arm()
         board.set_laser(board.lasers[0])
         time.sleep(0.9)
@@ -44,8 +44,8 @@ def test_heartbeats_keep_a_laser_on_past_the_watchdog_period():
 def test_the_board_watchdog_switches_off_when_the_host_dies():
     host = (
         "import sys, time\n"
-        "from drivers.laser_board import SerialLaserBoard\n"
-        f"board = SerialLaserBoard({PORT!r}, watchdog_ms=300)\n"
+        "from stripescan.drivers.boards.board_dialects import BOARD_DIALECTS\n"
+        f"board = BOARD_DIALECTS.make({DIALECT!r}, {PORT!r}, watchdog_ms=300)\n"
         "board.open(); board.arm(); board.set_laser(board.lasers[0])\n"
         "print('on', flush=True); time.sleep(60)\n"
     )
@@ -54,6 +54,6 @@ def test_the_board_watchdog_switches_off_when_the_host_dies():
     process.kill()
     process.wait(timeout=10)
     time.sleep(0.5)
-    with SerialLaserBoard(PORT) as board:
+    with BOARD_DIALECTS.make(DIALECT, PORT) as board:
         status = board.status()
     assert status.mask == 0 and status.fault == "watchdog"

@@ -1,4 +1,4 @@
-"""SerialLaserBoard against the firmware emulator (and two tiny scripted boards), over real ptys."""
+"""The board dialects against the firmware emulator (and tiny scripted boards), over real ptys."""
 
 from __future__ import annotations
 
@@ -14,10 +14,9 @@ from pathlib import Path
 
 import pytest
 
-from stripescan.drivers import laser_protocol as lp
-from stripescan.drivers.board_emulator import BoardEmulator
-from stripescan.drivers.laser_board import (
-    DIALECTS,
+from stripescan.drivers.boards import stripescan_protocol as sp
+from stripescan.drivers.boards.board_dialects import BOARD_DIALECTS
+from stripescan.drivers.boards.laser_board import (
     BoardDisconnected,
     BoardError,
     BoardHandshakeError,
@@ -25,8 +24,9 @@ from stripescan.drivers.laser_board import (
     BoardStatus,
     BoardTimeout,
     LaserBoard,
-    SerialLaserBoard,
 )
+from stripescan.drivers.boards.serial_board import SerialLaserBoard
+from stripescan.drivers.emulator.board_emulator import BoardEmulator
 
 ROOT = Path(__file__).resolve().parents[1]
 MARGIN_S = 0.06  # scheduling slack on top of a period the board must keep
@@ -34,6 +34,11 @@ TIMEOUT_S = 0.1
 WATCHDOG_MS = 200
 # For tests that count commands or inject faults: heartbeats (every 2.5 s) stay out of the way.
 QUIET_WATCHDOG_MS = 10_000
+DIALECTS = tuple(BOARD_DIALECTS)
+
+
+def make_board(port: str, dialect: str = "stripescan", **options: object) -> SerialLaserBoard:
+    return BOARD_DIALECTS.make(dialect, port, **options)
 
 
 @pytest.fixture(params=DIALECTS)
@@ -50,7 +55,7 @@ def emulator(dialect: str) -> Iterator[BoardEmulator]:
 def board_on(emu: BoardEmulator, dialect: str, **kwargs: object) -> SerialLaserBoard:
     options: dict[str, object] = {"timeout_s": TIMEOUT_S, "watchdog_ms": WATCHDOG_MS}
     options.update(kwargs)
-    return SerialLaserBoard(emu.device, dialect=dialect, **options)
+    return make_board(emu.device, dialect=dialect, **options)
 
 
 def masks(emu: BoardEmulator) -> list[tuple[int, str]]:
@@ -186,27 +191,27 @@ def test_stale_and_wrong_replies_are_skipped() -> None:
     state = {"armed": False, "mask": 0}
 
     def answer(line: bytes) -> bytes:
-        command = lp.parse_command(line)
-        if not isinstance(command, lp.Command):
+        command = sp.parse_command(line)
+        if not isinstance(command, sp.Command):
             return b""
         verb, arg = command.verb, command.arg
         if verb == "HELLO":
-            reply: lp.Reply = lp.HelloReply(command.id, "scripted", 1, 3)
-        elif verb in lp.VALUE_VERBS:
-            reply = lp.ValueReply(command.id, verb, arg)
+            reply: sp.Reply = sp.HelloReply(command.id, "scripted", 1, 3)
+        elif verb in sp.VALUE_VERBS:
+            reply = sp.ValueReply(command.id, verb, arg)
         else:
             if verb in ("ARM", "DISARM"):
                 state["armed"] = verb == "ARM"
             if verb in ("OFF", "DISARM", "MASK"):
                 state["mask"] = arg or 0
-            reply = lp.StateReply(command.id, verb, state["armed"], state["mask"])
-        stale = lp.StateReply((command.id - 2) % 65535 + 1, "MASK", True, 7)  # the id before
-        wrong_kind = lp.StatusReply(command.id, True, 7, 500, 2000, None)
-        return lp.encode_reply(stale) + lp.encode_reply(wrong_kind) + lp.encode_reply(reply)
+            reply = sp.StateReply(command.id, verb, state["armed"], state["mask"])
+        stale = sp.StateReply((command.id - 2) % 65535 + 1, "MASK", True, 7)  # the id before
+        wrong_kind = sp.StatusReply(command.id, True, 7, 500, 2000, None)
+        return sp.encode_reply(stale) + sp.encode_reply(wrong_kind) + sp.encode_reply(reply)
 
     scripted = ScriptedBoard(answer)
     try:
-        with SerialLaserBoard(scripted.device, timeout_s=TIMEOUT_S, retries=0) as board:
+        with make_board(scripted.device, timeout_s=TIMEOUT_S, retries=0) as board:
             board.arm()
             assert board.set_mask(5) == 5
     finally:
@@ -221,7 +226,7 @@ def test_not_armed_is_refused_at_once() -> None:
         sent_before = len(emu.commands())
         with pytest.raises(BoardRefused) as caught:
             board.set_laser(0)
-        assert (caught.value.code, caught.value.reason) == (lp.ErrorCode.NOT_ARMED, "not-armed")
+        assert (caught.value.code, caught.value.reason) == (sp.ErrorCode.NOT_ARMED, "not-armed")
         assert emu.device in str(caught.value) and "LASER 0" in str(caught.value)
         assert len(emu.commands()) == sent_before + 1  # no retry
         assert emu.mask == 0
@@ -252,7 +257,7 @@ def test_max_on_time_switches_off_and_is_reported() -> None:
             assert board.status() == BoardStatus(False, 0, WATCHDOG_MS, 300, "max-on")
             with pytest.raises(BoardRefused) as caught:
                 board.set_laser(2)
-            assert caught.value.code == lp.ErrorCode.MAX_ON_FAULT
+            assert caught.value.code == sp.ErrorCode.MAX_ON_FAULT
             board.arm()  # clears the fault
             assert board.set_laser(2) == 4
 
@@ -306,7 +311,7 @@ def test_a_failed_heartbeat_is_raised_by_the_next_call(
 
 def test_opening_a_missing_port_is_a_disconnection(tmp_path: Path) -> None:
     with pytest.raises(BoardDisconnected) as caught:
-        SerialLaserBoard(str(tmp_path / "ttyACM9")).open()
+        make_board(str(tmp_path / "ttyACM9")).open()
     assert "ttyACM9" in str(caught.value)
 
 
@@ -331,9 +336,9 @@ def test_heartbeats_keep_a_laser_on_past_the_watchdog(
 
 HOST = """
 import sys, time
-from stripescan.drivers.laser_board import SerialLaserBoard
-board = SerialLaserBoard(
-    sys.argv[1], dialect=sys.argv[2], lasers=(0, 1), timeout_s=0.1, watchdog_ms=int(sys.argv[3])
+from stripescan.drivers.boards.board_dialects import BOARD_DIALECTS
+board = BOARD_DIALECTS.make(
+    sys.argv[2], sys.argv[1], lasers=(0, 1), timeout_s=0.1, watchdog_ms=int(sys.argv[3])
 )
 board.open()
 board.arm()
@@ -430,15 +435,15 @@ def test_too_few_lasers_fails_the_handshake() -> None:
 
 def test_another_protocol_version_fails_the_handshake() -> None:
     def answer(line: bytes) -> bytes:
-        command = lp.parse_command(line)
-        if isinstance(command, lp.Command) and command.verb == "HELLO":
-            return lp.encode_reply(lp.HelloReply(command.id, "future-board", 2, 3))
+        command = sp.parse_command(line)
+        if isinstance(command, sp.Command) and command.verb == "HELLO":
+            return sp.encode_reply(sp.HelloReply(command.id, "future-board", 2, 3))
         return b""
 
     scripted = ScriptedBoard(answer)
     try:
         with pytest.raises(BoardHandshakeError, match="version 2"):
-            SerialLaserBoard(scripted.device, timeout_s=TIMEOUT_S).open()
+            make_board(scripted.device, timeout_s=TIMEOUT_S).open()
     finally:
         scripted.close()
 
@@ -447,9 +452,7 @@ def test_another_protocol_version_fails_the_handshake() -> None:
 def test_a_silent_board_times_out(dialect_name: str) -> None:
     scripted = ScriptedBoard(lambda line: b"")
     try:
-        board = SerialLaserBoard(
-            scripted.device, dialect=dialect_name, timeout_s=TIMEOUT_S, retries=1
-        )
+        board = make_board(scripted.device, dialect=dialect_name, timeout_s=TIMEOUT_S, retries=1)
         with pytest.raises(BoardTimeout) as caught:
             board.open()
         assert scripted.device in str(caught.value)
@@ -469,10 +472,10 @@ def test_an_old_horus_banner_is_accepted_and_grbl_is_not() -> None:
     old = ScriptedBoard(banner(b"Horus 0.1 ['$' for help]"))
     grbl = ScriptedBoard(banner(b"Grbl 0.9j ['$' for help]"))
     try:
-        with SerialLaserBoard(old.device, dialect="horus", timeout_s=TIMEOUT_S) as board:
+        with make_board(old.device, dialect="horus", timeout_s=TIMEOUT_S) as board:
             assert board.firmware == "Horus 0.1"
         with pytest.raises(BoardHandshakeError, match="Grbl"):
-            SerialLaserBoard(grbl.device, dialect="horus", timeout_s=TIMEOUT_S).open()
+            make_board(grbl.device, dialect="horus", timeout_s=TIMEOUT_S).open()
     finally:
         old.close()
         grbl.close()
@@ -501,16 +504,16 @@ def test_an_old_horus_banner_is_accepted_and_grbl_is_not() -> None:
 )
 def test_bad_constructor_arguments(kwargs: dict[str, object], message: str) -> None:
     with pytest.raises(ValueError, match=message):
-        SerialLaserBoard("/dev/null", **kwargs)
+        make_board("/dev/null", **kwargs)
 
 
 def test_bad_port_argument() -> None:
     with pytest.raises(ValueError, match="port"):
-        SerialLaserBoard("")
+        make_board("")
 
 
 def test_lasers_outside_the_configuration_are_value_errors() -> None:
-    board = SerialLaserBoard("/dev/null", lasers=(0, 2))
+    board = make_board("/dev/null", lasers=(0, 2))
     for laser in (1, 3, -2, True):
         with pytest.raises(ValueError, match=r"\(0, 2\)"):
             board.set_laser(laser)

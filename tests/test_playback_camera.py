@@ -6,16 +6,16 @@ import cv2
 import numpy as np
 import pytest
 
-from stripescan.drivers.camera import (
+from stripescan.drivers.cameras.camera import (
     CameraConfigError,
     CameraError,
     CameraSettings,
     PlaybackExhausted,
     PlaybackMismatch,
 )
-from stripescan.drivers.playback_camera import PlaybackCamera
-from stripescan.drivers.session_reader import SessionReader
-from stripescan.drivers.session_writer import _PNG_PARAMS
+from stripescan.drivers.cameras.playback_camera import PlaybackCamera
+from stripescan.drivers.session.session_reader import SessionReader
+from stripescan.drivers.session.session_writer import _PNG_PARAMS
 from tests.conftest import SESSIONS
 
 FIG10 = SESSIONS / "fig10"

@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from stripescan.drivers.poses import FixedPose, PoseLog, PoseOutOfRange
+from stripescan.drivers.pose_sources import FixedPose, PoseLog, PoseOutOfRange
 from stripescan.drivers.session import SessionFormatError, SessionReader
 from tests.conftest import SESSIONS
 

@@ -16,8 +16,8 @@ import pytest
 import yaml
 
 from stripescan.cli import main
-from stripescan.drivers.board_emulator import BoardEmulator
-from stripescan.drivers.laser_board import SerialLaserBoard
+from stripescan.drivers.boards.board_dialects import BOARD_DIALECTS
+from stripescan.drivers.emulator.board_emulator import BoardEmulator
 from stripescan.drivers.session import SessionReader
 from tests.conftest import ROOT, SESSIONS
 
@@ -234,7 +234,7 @@ def test_emulate_board_prints_a_device_a_driver_can_use():
     try:
         device = board_process.stdout.readline().strip()
         assert os.path.exists(device), device
-        with SerialLaserBoard(device) as board:
+        with BOARD_DIALECTS.make("stripescan", device) as board:
             board.arm()
             assert board.set_laser(1) == 0b010
             assert board.status().mask == 0b010

@@ -12,13 +12,13 @@ import cv2
 import numpy as np
 import pytest
 
-from stripescan.drivers.camera import (
+from stripescan.drivers.cameras.camera import (
     CameraConfigError,
     CameraDisconnected,
     CameraError,
     CameraSettings,
 )
-from stripescan.drivers.v4l2_camera import (
+from stripescan.drivers.cameras.v4l2_camera import (
     SELECT_TIMEOUT_ENV,
     V4L2Camera,
     fourcc_code,

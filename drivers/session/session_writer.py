@@ -22,7 +22,7 @@ import cv2
 import numpy as np
 import yaml
 
-from stripescan.drivers.session_format import (
+from stripescan.drivers.session.session_format import (
     AMBIENT_LASER,
     CALIBRATION_DIR,
     FORMAT_VERSION,
@@ -37,7 +37,7 @@ from stripescan.drivers.session_format import (
     format_error,
     pose_problem,
 )
-from stripescan.drivers.session_reader import SessionReader
+from stripescan.drivers.session.session_reader import SessionReader
 from stripescan.utils.atomic_files import write_bytes_atomic
 from stripescan.utils.validation import is_int, is_positive_finite
 

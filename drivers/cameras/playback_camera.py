@@ -12,7 +12,7 @@ import math
 import os
 from pathlib import Path
 
-from stripescan.drivers.camera import (
+from stripescan.drivers.cameras.camera import (
     Camera,
     CameraConfigError,
     CameraError,
@@ -21,8 +21,9 @@ from stripescan.drivers.camera import (
     PlaybackExhausted,
     PlaybackMismatch,
 )
-from stripescan.drivers.session_format import CameraSpec, FrameRecord
-from stripescan.drivers.session_reader import SessionReader
+from stripescan.drivers.session.session_format import CameraSpec, FrameRecord
+from stripescan.drivers.session.session_reader import SessionReader
+from stripescan.utils.validation import is_int
 
 
 class PlaybackCamera(Camera):
@@ -43,7 +44,7 @@ class PlaybackCamera(Camera):
         start_frame: int = 0,
     ) -> None:
         super().__init__(camera_id)
-        if isinstance(start_frame, bool) or not isinstance(start_frame, int) or start_frame < 0:
+        if not is_int(start_frame) or start_frame < 0:
             raise ValueError(f"start_frame must be an int >= 0, got {start_frame!r}")
         self.session_path = Path(session)
         self.source_camera = camera_id if source_camera is None else source_camera
@@ -71,6 +72,17 @@ class PlaybackCamera(Camera):
         """The recorded frame the next grab will serve, None past the end."""
         self._require_open()
         return self._records[self._next] if self._next < len(self._records) else None
+
+    def resume_after(self, frames: int) -> None:
+        """Skip ``frames`` more of the recorded frames: those the resumed session holds."""
+        if not is_int(frames) or frames < 0:
+            raise ValueError(f"frames must be an int >= 0, got {frames!r}")
+        self._start_frame += frames
+
+    def recorded_sweeps(self) -> int:
+        """The sweeps of the session played back."""
+        reader = self._reader or SessionReader(self.session_path)
+        return len(reader.sweeps())
 
     def open(self) -> None:
         """Read the session; CameraError when it has no such camera or too few frames."""

@@ -18,8 +18,8 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
-from stripescan.drivers.session_format import POSE_COLUMNS, format_error, pose_problem
-from stripescan.drivers.session_reader import SessionReader
+from stripescan.drivers.session.session_format import POSE_COLUMNS, format_error, pose_problem
+from stripescan.drivers.session.session_reader import SessionReader
 
 Pose = tuple[float, float, float, float, float, float, float]
 

@@ -1,17 +1,15 @@
-"""Lines of the laser-board protocols, encoded and parsed; no I/O.
+"""Lines of our laser-board dialect, ``stripescan``, encoded and parsed; no I/O.
 
-Two dialects. ``"stripescan"`` is ours, specified in docs/protocol.md: ASCII lines
-``<body>*HH\\n`` where HH is the XOR of the body's bytes in upper-case hex, and every body starts
-with a command id that the reply echoes. ``"horus"`` is the Horus/Ciclop grbl-based firmware:
-``M71Tn`` / ``M70Tn`` lines ending in ``\\r\\n`` and ``ok`` / ``error`` replies, with neither id
-nor checksum.
+The dialect is specified in docs/protocol.md: ASCII lines ``<body>*HH\\n`` where HH is the XOR
+of the body's bytes in upper-case hex, and every body starts with a command id that the reply
+echoes.
 
 The parsers never raise, whatever bytes they are given: they return a reply or an
-:class:`Unparsable`. A stripescan reply is returned only when the line is exactly the canonical
-encoding of it (checksum right, grammar exact: single spaces, no leading zeros, values in range),
-so whenever ``parse_reply(line)`` succeeds, ``encode_reply`` of the result gives ``line`` back (up
-to the terminator). The encoders raise ``ValueError`` for values the grammar cannot carry, so
-everything they produce parses.
+:class:`~stripescan.drivers.boards.board_lines.Unparsable`. A reply is returned only when the
+line is exactly the canonical encoding of it (checksum right, grammar exact: single spaces, no
+leading zeros, values in range), so whenever ``parse_reply(line)`` succeeds, ``encode_reply`` of
+the result gives ``line`` back (up to the terminator). The encoders raise ``ValueError`` for
+values the grammar cannot carry, so everything they produce parses.
 """
 
 from __future__ import annotations
@@ -21,21 +19,24 @@ from dataclasses import dataclass
 from enum import IntEnum
 from functools import reduce
 
-DIALECTS = ("stripescan", "horus")
+from stripescan.drivers.boards.board_lines import (
+    MAX_ERROR_CODE,
+    MAX_LINE_BYTES,
+    REASON,
+    Unparsable,
+    is_printable,
+    strip_terminator,
+)
+from stripescan.drivers.boards.laser_board import MAX_LASERS, MAX_ON_MS_RANGE, WATCHDOG_MS_RANGE
+from stripescan.utils.validation import check_int_range
 
 PROTOCOL_VERSION = 1
-MAX_LASERS = 8
-MAX_LINE_BYTES = 80  # body + "*HH", terminator not counted
 MIN_COMMAND_ID = 1
 MAX_COMMAND_ID = 65535
 UNATTRIBUTED_ID = 0  # the board's id for a reply to a line whose own id it could not read
-WATCHDOG_MS_RANGE = (20, 60_000)
-MAX_ON_MS_RANGE = (20, 600_000)
 MAX_MASK = (1 << MAX_LASERS) - 1
 FAULTS = ("watchdog", "max-on")
 _NO_FAULT = "none"
-_MAX_ERROR_CODE = 999
-_MAX_REASON_CHARS = 48
 _MAX_NAME_CHARS = 32
 _MAX_VERSION = 999
 
@@ -79,8 +80,6 @@ VALUE_VERBS = ("WDG", "MAXON")  # acknowledged with the value now in force
 _INT = re.compile(r"0|[1-9][0-9]{0,5}")
 _VERB = re.compile(r"[A-Z]+")
 _NAME = re.compile(rf"[A-Za-z0-9._-]{{1,{_MAX_NAME_CHARS}}}")
-# Printable ASCII except '*', neither starting nor ending with a space.
-_REASON = re.compile(rf"[!-)+-~](?:[ -)+-~]{{0,{_MAX_REASON_CHARS - 2}}}[!-)+-~])?")
 
 
 @dataclass(frozen=True)
@@ -145,14 +144,6 @@ class ErrorReply:
     reason: str
 
 
-@dataclass(frozen=True)
-class Unparsable:
-    """A line that is not a valid reply: the raw bytes and why."""
-
-    raw: bytes
-    why: str
-
-
 Reply = HelloReply | StateReply | ValueReply | StatusReply | ErrorReply
 
 
@@ -167,24 +158,12 @@ def frame(body: str) -> bytes:
     return raw + b"*%02X\n" % checksum(raw)
 
 
-def _strip_terminator(line: bytes) -> bytes:
-    if line.endswith(b"\n"):
-        line = line[:-1]
-    if line.endswith(b"\r"):
-        line = line[:-1]
-    return line
-
-
-def _printable(raw: bytes) -> bool:
-    return all(0x20 <= byte <= 0x7E for byte in raw)
-
-
 def _unframe(line: bytes) -> tuple[str | None, str]:
     """(body, "") for a well-framed line with a correct checksum, else (None, why)."""
-    raw = _strip_terminator(bytes(line))
+    raw = strip_terminator(bytes(line))
     if len(raw) > MAX_LINE_BYTES:
         return None, "line too long"
-    if not _printable(raw):
+    if not is_printable(raw):
         return None, "non-printable byte"
     if raw.count(b"*") != 1:
         return None, "not exactly one '*'"
@@ -203,25 +182,19 @@ def _int(token: str, lo: int, hi: int) -> int | None:
     return value if lo <= value <= hi else None
 
 
-def _check_int(what: str, value: object, lo: int, hi: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
-        raise ValueError(f"{what} must be an integer in {lo}..{hi}, got {value!r}")
-    return value
-
-
-# --- stripescan commands (host -> board) ---
+# --- commands (host -> board) ---
 
 
 def encode_command(command: Command) -> bytes:
     """The line for ``command``; ValueError for an id, verb or argument the grammar forbids."""
-    _check_int("command id", command.id, MIN_COMMAND_ID, MAX_COMMAND_ID)
+    check_int_range("command id", command.id, MIN_COMMAND_ID, MAX_COMMAND_ID)
     if command.verb in NO_ARG_VERBS:
         if command.arg is not None:
             raise ValueError(f"{command.verb} takes no argument, got {command.arg!r}")
         return frame(f"{command.id} {command.verb}")
     if command.verb in ARG_RANGES:
         lo, hi = ARG_RANGES[command.verb]
-        arg = _check_int(f"{command.verb} argument", command.arg, lo, hi)
+        arg = check_int_range(f"{command.verb} argument", command.arg, lo, hi)
         return frame(f"{command.id} {command.verb} {arg}")
     raise ValueError(f"unknown verb {command.verb!r}")
 
@@ -232,7 +205,7 @@ def parse_command(line: bytes) -> Command | CommandError:
     Checks run in the order of the error table: length, framing and checksum (these give id 0,
     the line's own id being untrustworthy), then id, verb and argument syntax.
     """
-    if len(_strip_terminator(bytes(line))) > MAX_LINE_BYTES:
+    if len(strip_terminator(bytes(line))) > MAX_LINE_BYTES:
         return CommandError(UNATTRIBUTED_ID, ErrorCode.LINE_TOO_LONG)
     body, _ = _unframe(line)
     if body is None:
@@ -256,11 +229,11 @@ def parse_command(line: bytes) -> Command | CommandError:
     return CommandError(cid, ErrorCode.UNKNOWN_COMMAND)
 
 
-# --- stripescan replies (board -> host) ---
+# --- replies (board -> host) ---
 
 
 def _reply_id(reply_id: int) -> int:
-    return _check_int("reply id", reply_id, MIN_COMMAND_ID, MAX_COMMAND_ID)
+    return check_int_range("reply id", reply_id, MIN_COMMAND_ID, MAX_COMMAND_ID)
 
 
 def encode_reply(reply: Reply) -> bytes:
@@ -268,32 +241,32 @@ def encode_reply(reply: Reply) -> bytes:
     if isinstance(reply, HelloReply):
         if not isinstance(reply.name, str) or not _NAME.fullmatch(reply.name):
             raise ValueError(f"board name must match {_NAME.pattern}, got {reply.name!r}")
-        version = _check_int("protocol version", reply.version, 1, _MAX_VERSION)
-        lasers = _check_int("laser count", reply.lasers, 1, MAX_LASERS)
+        version = check_int_range("protocol version", reply.version, 1, _MAX_VERSION)
+        lasers = check_int_range("laser count", reply.lasers, 1, MAX_LASERS)
         return frame(f"{_reply_id(reply.id)} OK HELLO {reply.name} {version} {lasers}")
     if isinstance(reply, StateReply):
         if reply.verb not in STATE_VERBS:
             raise ValueError(f"{reply.verb!r} is not a state verb")
-        mask = _check_int("mask", reply.mask, 0, MAX_MASK)
+        mask = check_int_range("mask", reply.mask, 0, MAX_MASK)
         return frame(f"{_reply_id(reply.id)} OK {reply.verb} {int(reply.armed)} {mask}")
     if isinstance(reply, ValueReply):
         if reply.verb not in VALUE_VERBS:
             raise ValueError(f"{reply.verb!r} is not a value verb")
-        value = _check_int(f"{reply.verb} value", reply.value, *ARG_RANGES[reply.verb])
+        value = check_int_range(f"{reply.verb} value", reply.value, *ARG_RANGES[reply.verb])
         return frame(f"{_reply_id(reply.id)} OK {reply.verb} {value}")
     if isinstance(reply, StatusReply):
-        mask = _check_int("mask", reply.mask, 0, MAX_MASK)
-        wdg = _check_int("watchdog_ms", reply.watchdog_ms, *WATCHDOG_MS_RANGE)
-        max_on = _check_int("max_on_ms", reply.max_on_ms, *MAX_ON_MS_RANGE)
+        mask = check_int_range("mask", reply.mask, 0, MAX_MASK)
+        wdg = check_int_range("watchdog_ms", reply.watchdog_ms, *WATCHDOG_MS_RANGE)
+        max_on = check_int_range("max_on_ms", reply.max_on_ms, *MAX_ON_MS_RANGE)
         if reply.fault is not None and reply.fault not in FAULTS:
             raise ValueError(f"fault must be one of {FAULTS} or None, got {reply.fault!r}")
         fault = reply.fault or _NO_FAULT
         armed = int(reply.armed)
         return frame(f"{_reply_id(reply.id)} OK STATUS {armed} {mask} {wdg} {max_on} {fault}")
     if isinstance(reply, ErrorReply):
-        reply_id = _check_int("reply id", reply.id, UNATTRIBUTED_ID, MAX_COMMAND_ID)
-        code = _check_int("error code", reply.code, 1, _MAX_ERROR_CODE)
-        if not isinstance(reply.reason, str) or not _REASON.fullmatch(reply.reason):
+        reply_id = check_int_range("reply id", reply.id, UNATTRIBUTED_ID, MAX_COMMAND_ID)
+        code = check_int_range("error code", reply.code, 1, MAX_ERROR_CODE)
+        if not isinstance(reply.reason, str) or not REASON.fullmatch(reply.reason):
             raise ValueError(
                 f"reason must be 1..48 printable characters, no '*', got {reply.reason!r}"
             )
@@ -339,8 +312,8 @@ def parse_reply(line: bytes) -> Reply | Unparsable:
     head = body.split(" ", 3)
     if len(head) >= 2 and head[1] == "ERR":
         reply_id = _int(head[0], UNATTRIBUTED_ID, MAX_COMMAND_ID)
-        code = _int(head[2], 1, _MAX_ERROR_CODE) if len(head) == 4 else None
-        if reply_id is not None and code is not None and _REASON.fullmatch(head[3]):
+        code = _int(head[2], 1, MAX_ERROR_CODE) if len(head) == 4 else None
+        if reply_id is not None and code is not None and REASON.fullmatch(head[3]):
             return ErrorReply(reply_id, code, head[3])
         return Unparsable(raw, "malformed ERR reply")
     tokens = body.split(" ")
@@ -349,114 +322,3 @@ def parse_reply(line: bytes) -> Reply | Unparsable:
         return Unparsable(raw, "not '<id> OK ...' nor '<id> ERR ...'")
     reply = _parse_ok(reply_id, tokens[2:])
     return reply if reply is not None else Unparsable(raw, f"malformed OK {tokens[2]!r} reply")
-
-
-# --- horus dialect ---
-
-HORUS_RESET = b"\x18\r\n"  # Ctrl-X: grbl's soft reset, answered by the banner
-HORUS_FIRMWARE = "Horus"
-HORUS_VERSIONS = ("0.1", "0.2")
-_HORUS_HELP = "['$' for help]"
-_HORUS_BANNER = re.compile(r"([A-Za-z]+) ([0-9]+\.[0-9]+[a-z]?) \['\$' for help\]")
-_HORUS_LASER = re.compile(r"M7([01])T([1-9][0-9]{0,2})")
-_HORUS_ERROR_CODE = re.compile(r"[1-9][0-9]{0,2}")
-
-
-@dataclass(frozen=True)
-class HorusLaserCommand:
-    """``M71Tn`` (on) or ``M70Tn`` (off) for laser index ``laser`` (n = laser + 1)."""
-
-    laser: int
-    on: bool
-
-
-@dataclass(frozen=True)
-class HorusOk:
-    pass
-
-
-@dataclass(frozen=True)
-class HorusError:
-    """``error``, ``error: text`` (grbl 0.9) or ``error:N`` (grbl 1.1, ``code`` N)."""
-
-    code: int | None = None
-    text: str = ""
-
-
-@dataclass(frozen=True)
-class HorusBanner:
-    """A grbl-style banner ``<firmware> <version> ['$' for help]``."""
-
-    firmware: str
-    version: str
-
-
-HorusReply = HorusOk | HorusError | HorusBanner
-
-
-def encode_horus_command(command: HorusLaserCommand) -> bytes:
-    """``M71Tn\\r\\n`` / ``M70Tn\\r\\n``; ValueError for a laser index outside 0..998."""
-    laser = _check_int("laser", command.laser, 0, 998)
-    return b"M7%dT%d\r\n" % (int(command.on), laser + 1)
-
-
-def parse_horus_command(line: bytes) -> HorusLaserCommand | None:
-    """The firmware's reading of a line: grbl ignores spaces and case; None if not M70/M71."""
-    raw = _strip_terminator(bytes(line))
-    if not _printable(raw):
-        return None
-    match = _HORUS_LASER.fullmatch(raw.decode("ascii").replace(" ", "").upper())
-    if match is None:
-        return None
-    return HorusLaserCommand(int(match.group(2)) - 1, match.group(1) == "1")
-
-
-def encode_horus_reply(reply: HorusReply) -> bytes:
-    """The firmware's ``\\r\\n``-terminated line for ``reply``; ValueError if not encodable."""
-    if isinstance(reply, HorusOk):
-        return b"ok\r\n"
-    if isinstance(reply, HorusError):
-        if reply.code is not None:
-            code = _check_int("error code", reply.code, 1, _MAX_ERROR_CODE)
-            if reply.text:
-                raise ValueError("a horus error carries a code or a text, not both")
-            return b"error:%d\r\n" % code
-        if not reply.text:
-            return b"error\r\n"
-        if not _REASON.fullmatch(reply.text) or _HORUS_ERROR_CODE.fullmatch(reply.text):
-            raise ValueError(f"unencodable error text {reply.text!r}")
-        return b"error: " + reply.text.encode("ascii") + b"\r\n"
-    if isinstance(reply, HorusBanner):
-        text = f"{reply.firmware} {reply.version} {_HORUS_HELP}"
-        if not _HORUS_BANNER.fullmatch(text):
-            raise ValueError(f"unencodable banner {text!r}")
-        return text.encode("ascii") + b"\r\n"
-    raise ValueError(f"not a horus reply: {reply!r}")
-
-
-def parse_horus_reply(line: bytes) -> HorusReply | Unparsable:
-    """A Horus firmware reply from the bytes of one line (terminator optional); never raises.
-
-    Nothing here is checksummed: a reply can only be recognised, not verified.
-    """
-    raw = bytes(line)
-    text_bytes = _strip_terminator(raw)
-    if not _printable(text_bytes):
-        return Unparsable(raw, "non-printable byte")
-    text = text_bytes.decode("ascii")
-    if text == "ok":
-        return HorusOk()
-    if text == "error":
-        return HorusError()
-    if text.startswith("error:"):
-        detail = text[len("error:") :]
-        if _HORUS_ERROR_CODE.fullmatch(detail):
-            return HorusError(code=int(detail))
-        detail = detail.removeprefix(" ")
-        if _REASON.fullmatch(detail):
-            return HorusError(text=detail)
-        return Unparsable(raw, "malformed error reply")
-    banner = _HORUS_BANNER.fullmatch(text)
-    if banner is not None:
-        return HorusBanner(banner.group(1), banner.group(2))
-    return Unparsable(raw, "neither ok, error nor a banner")

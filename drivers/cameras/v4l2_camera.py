@@ -43,7 +43,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from stripescan.drivers.camera import (
+from stripescan.drivers.cameras.camera import (
     Camera,
     CameraConfigError,
     CameraDisconnected,
@@ -51,7 +51,7 @@ from stripescan.drivers.camera import (
     CameraSettings,
     Frame,
 )
-from stripescan.drivers.session_format import PIXEL_FORMATS
+from stripescan.drivers.session.session_format import PIXEL_FORMATS
 
 SELECT_TIMEOUT_ENV = "OPENCV_VIDEOIO_V4L_SELECT_TIMEOUT"
 

@@ -4,14 +4,14 @@ The writer, the reader and the shared format live in ``session_writer``, ``sessi
 ``session_format``; import them from here. The format is described in docs/session-format.md.
 """
 
-from stripescan.drivers.session_format import (
+from stripescan.drivers.session.session_format import (
     FORMAT_VERSION,
     CameraSpec,
     FrameRecord,
     SessionFormatError,
 )
-from stripescan.drivers.session_reader import SessionReader
-from stripescan.drivers.session_writer import SessionWriter
+from stripescan.drivers.session.session_reader import SessionReader
+from stripescan.drivers.session.session_writer import SessionWriter
 
 __all__ = [
     "FORMAT_VERSION",

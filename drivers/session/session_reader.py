@@ -17,7 +17,7 @@ import cv2
 import numpy as np
 import yaml
 
-from stripescan.drivers.session_format import (
+from stripescan.drivers.session.session_format import (
     AMBIENT_LASER,
     CALIBRATION_DIR,
     FORMAT_VERSION,

@@ -1,8 +1,7 @@
-"""One camera interface, backends chosen by name (as python-can's ``Bus`` and its interfaces).
+"""One camera interface (as python-can's ``Bus``), its frames, settings and errors.
 
-A backend is a subclass of :class:`Camera`; :data:`CAMERA_BACKENDS` maps its name to
-``module:class``, and the module is imported only when that backend is asked for, so the
-playback backend never loads OpenCV's capture code and the V4L2 backend never reads sessions.
+A backend is a subclass of :class:`Camera`, chosen by name from
+:data:`~stripescan.drivers.cameras.camera_backends.CAMERA_BACKENDS`.
 
 The grab/retrieve split exists for the rig: after switching a laser it calls ``grab()`` on both
 cameras back to back and only then ``retrieve()`` on both, so that the two exposures are as
@@ -12,11 +11,9 @@ fresh frame and notes its timestamp, nothing more — and ``retrieve()`` does th
 
 from __future__ import annotations
 
-import importlib
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from types import TracebackType
-from typing import Any
 
 import numpy as np
 
@@ -134,30 +131,13 @@ class Camera(ABC):
         self.grab()
         return self.retrieve()
 
+    def resume_after(self, frames: int) -> None:
+        """Tell the camera, before ``open()``, that the session it records into already holds
+        ``frames`` of its frames: the recording is resumed. A live camera goes on from now,
+        whatever came before; a camera serving a recording skips what was already served."""
+        return None
 
-CAMERA_BACKENDS: dict[str, str] = {
-    "v4l2": "stripescan.drivers.v4l2_camera:V4L2Camera",
-    "playback": "stripescan.drivers.playback_camera:PlaybackCamera",
-}
-
-
-def camera_class(backend: str) -> type[Camera]:
-    """The Camera subclass of a backend name, importing its module only now.
-
-    An unknown name raises ValueError listing the choices.
-    """
-    try:
-        target = CAMERA_BACKENDS[backend]
-    except (KeyError, TypeError):
-        choices = ", ".join(sorted(CAMERA_BACKENDS))
-        raise ValueError(f"unknown camera backend {backend!r}; choose one of: {choices}") from None
-    module_name, class_name = target.split(":")
-    cls = getattr(importlib.import_module(module_name), class_name)
-    if not (isinstance(cls, type) and issubclass(cls, Camera)):
-        raise TypeError(f"camera backend {backend!r} names {target}, which is not a Camera")
-    return cls
-
-
-def make_camera(backend: str, camera_id: str, **options: Any) -> Camera:
-    """Construct (without opening) a camera of ``backend`` with the backend's own options."""
-    return camera_class(backend)(camera_id, **options)
+    def recorded_sweeps(self) -> int | None:
+        """How many sweeps the camera can serve: None for a live camera, which serves as many
+        as are asked for; a camera serving a recording serves its sweeps and no more."""
+        return None

@@ -1,0 +1,1 @@
+"""stripescan: cameras: the interface and one module per backend."""
