@@ -17,7 +17,6 @@ from stripescan.calibration.laser_planes import calibrate_laser_plane
 from stripescan.calibration.rig import load_rig
 from stripescan.calibration.targets import load_board
 from stripescan.drivers.session import SessionReader
-from stripescan.triangulation.stripes import StripeSettings
 from tests.conftest import ROOT, SESSIONS, SHARED_DATA
 from tests.test_intrinsics import _left_views
 from tests.test_laser_planes import (
@@ -26,7 +25,6 @@ from tests.test_laser_planes import (
     load_fabscan_views,
     plane_error,
 )
-from tests.test_stripes import FABSCAN_SETTINGS
 
 SESSION = SESSIONS / "calibration"
 OPENCV_RMS_PX, OPENCV_FX = 0.39259, 535.9157  # OpenCV's published left-camera calibration
@@ -75,8 +73,7 @@ def _real() -> list[Figure]:
     )
     _, reference = fabscan_camera()
     views = load_fabscan_views()
-    settings = StripeSettings(**FABSCAN_SETTINGS)
-    laser0 = calibrate_laser_plane(0, views[0], board=FABSCAN_BOARD, stripe_settings=settings)
+    laser0 = calibrate_laser_plane(0, views[0], board=FABSCAN_BOARD)
     degrees, mm = plane_error(laser0.plane, reference)
     return [
         Figure("calibration_opencv_left_rms", left.rms_px, "px", baseline=OPENCV_RMS_PX),

@@ -7,20 +7,13 @@ only: K and the distortion do not depend on it.
 from __future__ import annotations
 
 import math
-import os
 from dataclasses import dataclass
-from pathlib import Path
 
 import cv2
 import numpy as np
 
-from stripescan.drivers.session import SessionReader
-
 from .camera import CameraModel
 from .targets import Detection, ViewSet
-
-#: Image file suffixes read by :func:`images_from_folder` (case-insensitive).
-IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
 
 #: Cells per image side for :attr:`IntrinsicsResult.coverage`.
 COVERAGE_CELLS = 10
@@ -154,36 +147,3 @@ def calibrate_intrinsics(
         not_found=views.not_found,
         coverage=coverage(detections, image_size),
     )
-
-
-def images_from_folder(folder: str | os.PathLike[str]) -> list[tuple[str, np.ndarray]]:
-    """(file name, uint8 grey image) of every png/jpg in ``folder``, sorted by name.
-
-    Raises ValueError for a file OpenCV cannot decode.
-    """
-    images = []
-    for path in sorted(Path(folder).iterdir()):
-        if path.suffix.lower() not in IMAGE_SUFFIXES or not path.is_file():
-            continue
-        image = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
-        if image is None:
-            raise ValueError(f"{path}: expected an image OpenCV can decode")
-        images.append((path.name, image))
-    return images
-
-
-def images_from_session(
-    session_path: str | os.PathLike[str], camera: str
-) -> list[tuple[str, np.ndarray]]:
-    """(frame file, image) of the ambient frames (laser -1) of ``camera`` in a recorded
-    session, in recording order; the name is the frame's file inside the session
-    (``cam0/000000.png``)."""
-    session = SessionReader(session_path)
-    if camera not in (spec.id for spec in session.cameras):
-        known = ", ".join(spec.id for spec in session.cameras)
-        raise ValueError(f"{session_path}: no camera {camera!r} (cameras: {known})")
-    return [
-        (frame.file, session.read_image(frame))
-        for frame in session.frames
-        if frame.camera == camera and frame.laser == -1
-    ]

@@ -2,9 +2,11 @@
 
 Each view is one laser frame of one camera with the calibration board in its field of view and
 the board's pose ``T_cam_board`` known (from the pattern frame: the ambient frame lit without
-the laser, or a separate frame where the laser frames are taken in the dark). The stripe's
-centres are back-projected through the camera onto the board's plane (z = 0 of the board
-frame), which gives 3D points of the laser's light plane in the camera's optical frame (mm);
+the laser, or a separate frame where the laser frames are taken in the dark), given as the
+stripe's centres in that frame (found by the caller: the calibration workflow extracts them as
+triangulation does). The centres are back-projected through the camera onto the board's plane
+(z = 0 of the board frame), which gives 3D points of the laser's light plane in the camera's
+optical frame (mm);
 ``T_sensor_cam`` carries them to the sensor frame, where the points of every view, both
 cameras together, are fitted by one plane (RANSAC, then least squares on the inliers).
 
@@ -23,10 +25,10 @@ from typing import Protocol
 
 import numpy as np
 
-from stripescan.triangulation.stripes import StripeSettings, extract_stripe
 from stripescan.utils.transforms import transform_points
 
 from .camera import CameraModel
+from .planes import Plane, points_on_plane
 from .rig import LaserPlane
 
 #: Inlier distance (mm) of the calibration's plane fit: three times the 0.1 mm RMS of good
@@ -55,8 +57,8 @@ class BoardLike(Protocol):
 class PlaneView:
     """One laser frame of one camera, with the board's pose in it.
 
-    ``laser_image`` uint8 H×W; ``ambient_image`` the same camera's frame with every laser off,
-    subtracted from it, or None where the laser frame is taken in the dark. ``T_cam_board``
+    ``pixels`` (N, 2) float64 are the stripe's centres in the laser frame, distorted (u, v) px.
+    ``T_cam_board``
     (4x4, mm) maps the board frame to the camera's optical frame; ``T_sensor_cam`` (4x4, mm)
     the camera's frame to the sensor frame. ``camera_index`` tells the cameras apart for the
     per-camera fits; ``name`` identifies the view in reports.
@@ -67,8 +69,7 @@ class PlaneView:
     camera: CameraModel
     T_sensor_cam: np.ndarray
     T_cam_board: np.ndarray
-    laser_image: np.ndarray
-    ambient_image: np.ndarray | None = None
+    pixels: np.ndarray
 
 
 @dataclass(frozen=True, eq=False)
@@ -105,40 +106,22 @@ def board_extent_mm(board: BoardLike) -> tuple[float, float, float, float]:
 
 
 def stripe_points_on_board(
-    laser_image: np.ndarray,
-    ambient_image: np.ndarray | None,
+    pixels: np.ndarray,
     camera: CameraModel,
     T_cam_board: np.ndarray,
     *,
     board: BoardLike | None = None,
-    stripe_settings: StripeSettings | None = None,
-    orientation: str = "vertical",
 ) -> np.ndarray:
     """The stripe's points on the board plane: (N, 3) in the camera's optical frame, mm.
 
-    The stripe centres of the background-subtracted laser frame (``extract_stripe``) become
-    rays (``camera.rays``) that meet the board's z = 0 plane, placed by ``T_cam_board``. Rays
-    within 5° of that plane or meeting it behind the camera are dropped; with ``board`` given,
-    so are points outside its printed pattern (:func:`board_extent_mm`), where the stripe
-    runs on onto the table or stand.
+    The stripe's centres ``pixels`` (N, 2), distorted px, become rays (``camera.rays``) that
+    meet the board's z = 0 plane, placed by ``T_cam_board``. Rays within 5° of that plane or
+    meeting it behind the camera are dropped; with ``board`` given, so are points outside its
+    printed pattern (:func:`board_extent_mm`), where the stripe runs on onto the table or
+    stand.
     """
-    stripe = extract_stripe(
-        laser_image,
-        ambient_image,
-        orientation=orientation,
-        settings=stripe_settings or StripeSettings(),
-    )
-    pixels = stripe.pixels()
-    if len(pixels) == 0:
-        return np.empty((0, 3))
-    rays = camera.rays(pixels)
-    normal = T_cam_board[:3, 2]  # the board's z axis in the camera frame
-    offset = float(normal @ T_cam_board[:3, 3])
-    along = rays @ normal
-    with np.errstate(divide="ignore", invalid="ignore"):
-        scale = offset / along
-    usable = (np.abs(along) >= math.sin(math.radians(_MIN_GRAZING_DEG))) & (scale > 0)
-    points = rays[usable] * scale[usable, None]
+    points = points_on_plane(pixels, camera, Plane.z0_of(T_cam_board), _MIN_GRAZING_DEG)
+    points = points[np.isfinite(points[:, 0])]
     if board is not None:
         x_min, x_max, y_min, y_max = board_extent_mm(board)
         local = transform_points(np.linalg.inv(T_cam_board), points)
@@ -216,8 +199,6 @@ def calibrate_laser_plane(
     views: list[PlaneView],
     *,
     board: BoardLike | None = None,
-    stripe_settings: StripeSettings | None = None,
-    orientation: str = "vertical",
     threshold_mm: float = PLANE_THRESHOLD_MM,
     iterations: int = 500,
     seed: int = 0,
@@ -236,15 +217,7 @@ def calibrate_laser_plane(
     names: list[str] = []
     board_normals: list[np.ndarray] = []
     for view in views:
-        points = stripe_points_on_board(
-            view.laser_image,
-            view.ambient_image,
-            view.camera,
-            view.T_cam_board,
-            board=board,
-            stripe_settings=stripe_settings,
-            orientation=orientation,
-        )
+        points = stripe_points_on_board(view.pixels, view.camera, view.T_cam_board, board=board)
         if len(points) == 0:
             continue
         T_sensor_board = view.T_sensor_cam @ view.T_cam_board

@@ -7,14 +7,12 @@ x_cam0 = T_cam0_cam1 @ x_cam1. Pixels are distorted image coordinates (px).
 
 from __future__ import annotations
 
-import os
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
-from stripescan.drivers.session import SessionReader
 from stripescan.utils.transforms import invert
 
 from .camera import CameraModel
@@ -183,18 +181,3 @@ def calibrate_stereo(
         epipolar_px=epipolar,
         views=tuple(d0.name for d0, _ in pairs),
     )
-
-
-def pairs_from_session(
-    session: SessionReader | str | os.PathLike[str], camera0: str = "cam0", camera1: str = "cam1"
-) -> dict[str, str]:
-    """cam0 ambient frame file -> cam1 ambient frame file of the same sweep, in a session
-    (the names given by ``calibration.intrinsics.images_from_session``); an open reader is
-    used as it is."""
-    reader = session if isinstance(session, SessionReader) else SessionReader(session)
-    pairs = {}
-    for frames in reader.sweeps().values():
-        ambient = {f.camera: f.file for f in frames if f.laser == -1}
-        if camera0 in ambient and camera1 in ambient:
-            pairs[ambient[camera0]] = ambient[camera1]
-    return pairs

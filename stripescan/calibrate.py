@@ -9,24 +9,26 @@ the rig in force is only replaced, as a whole, when every gate passes.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import os
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from stripescan.calibration.handeye import calibrate_handeye
-from stripescan.calibration.intrinsics import (
-    IntrinsicsResult,
-    calibrate_intrinsics,
-    images_from_folder,
-)
+from stripescan.calibration.intrinsics import IntrinsicsResult, calibrate_intrinsics
 from stripescan.calibration.laser_planes import PlaneView, calibrate_laser_plane
 from stripescan.calibration.rig import Rig, save_rig
-from stripescan.calibration.stereo import calibrate_stereo, pairs_from_session
+from stripescan.calibration.stereo import calibrate_stereo
 from stripescan.calibration.targets import Board, ViewSet, board_pose, detect_views
 from stripescan.drivers.session import FrameRecord, SessionReader
 from stripescan.drivers.session.session_format import AMBIENT_LASER
+from stripescan.triangulation.stripes import StripeSettings, extract_stripe
+
+#: Image file suffixes read by :func:`images_from_folder` (case-insensitive).
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
 
 # OpenCV's classic chessboard detector with an 11x11 corner refinement: findChessboardCornersSB
 # reads the simulated boards' focal lengths 0.3 % long, this 0.03 %, and it reproduces OpenCV's
@@ -90,6 +92,53 @@ class CalibrationRun:
         return "\n".join(gate.row() for gate in self.gates)
 
 
+def images_from_folder(folder: str | os.PathLike[str]) -> list[tuple[str, np.ndarray]]:
+    """(file name, uint8 grey image) of every png/jpg in ``folder``, sorted by name.
+
+    Raises ValueError for a file OpenCV cannot decode.
+    """
+    images = []
+    for path in sorted(Path(folder).iterdir()):
+        if path.suffix.lower() not in IMAGE_SUFFIXES or not path.is_file():
+            continue
+        image = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+        if image is None:
+            raise ValueError(f"{path}: expected an image OpenCV can decode")
+        images.append((path.name, image))
+    return images
+
+
+def images_from_session(
+    session: SessionReader | str | os.PathLike[str], camera: str
+) -> Iterator[tuple[str, np.ndarray]]:
+    """(frame file, image) of the ambient frames (laser -1) of ``camera`` in a recorded
+    session, in recording order, each decoded as it is taken; the name is the frame's file
+    inside the session (``cam0/000000.png``). An open reader is used as it is."""
+    reader = session if isinstance(session, SessionReader) else SessionReader(session)
+    if camera not in (spec.id for spec in reader.cameras):
+        known = ", ".join(spec.id for spec in reader.cameras)
+        raise ValueError(f"{reader.path}: no camera {camera!r} (cameras: {known})")
+    return (
+        (frame.file, reader.read_image(frame))
+        for frame in reader.frames
+        if frame.camera == camera and frame.laser == AMBIENT_LASER
+    )
+
+
+def pairs_from_session(
+    session: SessionReader | str | os.PathLike[str], camera0: str = "cam0", camera1: str = "cam1"
+) -> dict[str, str]:
+    """cam0 ambient frame file -> cam1 ambient frame file of the same sweep, in a session
+    (the names :func:`images_from_session` gives); an open reader is used as it is."""
+    reader = session if isinstance(session, SessionReader) else SessionReader(session)
+    pairs = {}
+    for frames in reader.sweeps().values():
+        ambient = {f.camera: f.file for f in frames if f.laser == AMBIENT_LASER}
+        if camera0 in ambient and camera1 in ambient:
+            pairs[ambient[camera0]] = ambient[camera1]
+    return pairs
+
+
 def session_views(
     session: SessionReader, board: Board
 ) -> tuple[dict[str, ViewSet], dict[int, dict[str, object]]]:
@@ -98,18 +147,12 @@ def session_views(
     sweeps: dict[int, dict] = {}
     for frame in session.frames:
         sweeps.setdefault(frame.sweep, {}).setdefault(frame.camera, {})[frame.laser] = frame
-    views = {}
-    for spec in session.cameras:
-        ambient = [
-            (by_camera[spec.id][AMBIENT_LASER].file, by_camera[spec.id][AMBIENT_LASER])
-            for by_camera in sweeps.values()
-            if AMBIENT_LASER in by_camera.get(spec.id, {})
-        ]
-        views[spec.id] = detect_views(
-            board,
-            ((name, session.read_image(frame)) for name, frame in ambient),
-            chessboard_method=CORNER_DETECTOR,
+    views = {
+        spec.id: detect_views(
+            board, images_from_session(session, spec.id), chessboard_method=CORNER_DETECTOR
         )
+        for spec in session.cameras
+    }
     return views, sweeps
 
 
@@ -123,14 +166,20 @@ class CalibrationData:
     views: dict[str, ViewSet]
     sweeps: dict[int, dict]
     fix_aspect_ratio: bool = False  # intrinsics with fx = fy
+    stripes: StripeSettings = field(default_factory=StripeSettings)  # the laser frames' stripes
     notes: list[str] = field(default_factory=list)  # what the steps chose or left out
 
     @classmethod
     def open(
-        cls, session: SessionReader, board: Board, *, fix_aspect_ratio: bool = False
+        cls,
+        session: SessionReader,
+        board: Board,
+        *,
+        fix_aspect_ratio: bool = False,
+        stripes: StripeSettings | None = None,
     ) -> CalibrationData:
         views, sweeps = session_views(session, board)
-        return cls(session, board, views, sweeps, fix_aspect_ratio)
+        return cls(session, board, views, sweeps, fix_aspect_ratio, stripes or StripeSettings())
 
     def board_poses(self, rig: Rig) -> list[tuple[FrameRecord, int, np.ndarray]]:
         """Per view the board was found in: its ambient frame, the camera's index in ``rig``
@@ -146,13 +195,20 @@ class CalibrationData:
 
     def plane_views(self, rig: Rig) -> dict[int, list[PlaneView]]:
         """Per laser, every camera's frames of it in sweeps whose ambient frame shows the
-        board; each board pose is solved and each ambient frame decoded once for all lasers."""
+        board, with the stripe's centres against that ambient frame (``stripes``); each board
+        pose is solved and each ambient frame decoded once for all lasers."""
         views: dict[int, list[PlaneView]] = {laser.id: [] for laser in rig.lasers}
         for ambient, k, T_cam_board in self.board_poses(rig):
             background = self.session.read_image(ambient)
             for laser, found in views.items():
                 frame = self.sweeps[ambient.sweep][ambient.camera].get(laser)
                 if frame is not None:
+                    stripe = extract_stripe(
+                        self.session.read_image(frame),
+                        background,
+                        orientation=rig.stripe_orientation,
+                        settings=self.stripes,
+                    )
                     found.append(
                         PlaneView(
                             name=frame.file,
@@ -160,8 +216,7 @@ class CalibrationData:
                             camera=rig.cameras[k],
                             T_sensor_cam=rig.T_sensor_cam[k],
                             T_cam_board=T_cam_board,
-                            laser_image=self.session.read_image(frame),
-                            ambient_image=background,
+                            pixels=stripe.pixels(),
                         )
                     )
         return views
@@ -229,13 +284,7 @@ def lasers_step(data: CalibrationData, rig: Rig, limits: GateLimits) -> tuple[Ri
     """Every laser's plane from its stripe on the board, both cameras' points together."""
     views = data.plane_views(rig)
     planes = [
-        calibrate_laser_plane(
-            laser.id,
-            views[laser.id],
-            board=data.board,
-            orientation=rig.stripe_orientation,
-        )
-        for laser in rig.lasers
+        calibrate_laser_plane(laser.id, views[laser.id], board=data.board) for laser in rig.lasers
     ]
     gates = []
     for plane in planes:

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from stripescan.calibration.planes import Plane, points_on_plane
 from stripescan.calibration.rig import Rig, load_rig
 from stripescan.drivers.session import FrameRecord, SessionReader
 from stripescan.drivers.session.session_format import AMBIENT_LASER, SessionFormatError
@@ -26,11 +27,7 @@ from stripescan.triangulation.consistency import (
     RANGE_TOLERANCE_MM,
     cross_check,
 )
-from stripescan.triangulation.geometry import (
-    MIN_INCIDENCE_DEG,
-    PlaneInCamera,
-    stripe_points,
-)
+from stripescan.triangulation.geometry import MIN_INCIDENCE_DEG
 from stripescan.triangulation.stripes import REJECT_NAMES, StripeSettings, extract_stripe
 from stripescan.triangulation.voxels import Lattice, VoxelGrid
 from stripescan.utils.transforms import transform_points
@@ -215,8 +212,8 @@ def _sweep_points(
             settings=settings.stripes,
         )
         rejected.update(Counter(REJECT_NAMES[r] for r in stripe.reason[~stripe.valid]))
-        plane = PlaneInCamera.of(planes[frame.laser], rig.T_sensor_cam[k])
-        points_cam = stripe_points(
+        plane = Plane.of(planes[frame.laser], rig.T_sensor_cam[k])
+        points_cam = points_on_plane(
             stripe.pixels(), rig.cameras[k], plane, settings.min_incidence_deg
         )
         usable = np.isfinite(points_cam[:, 0])

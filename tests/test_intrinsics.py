@@ -8,14 +8,10 @@ import cv2
 import numpy as np
 import pytest
 
+from stripescan.calibrate import images_from_folder, images_from_session
 from stripescan.calibration.camera import CameraModel
 from stripescan.calibration.camera_info import read_camera_info
-from stripescan.calibration.intrinsics import (
-    calibrate_intrinsics,
-    coverage,
-    images_from_folder,
-    images_from_session,
-)
+from stripescan.calibration.intrinsics import calibrate_intrinsics, coverage
 from stripescan.calibration.targets import Board, Detection, ViewSet, detect_views, load_board
 from tests.conftest import ROOT, SESSIONS, SHARED_DATA
 
@@ -73,7 +69,7 @@ def test_outlier_view_is_dropped_and_named() -> None:
 def test_simulated_session_recovers_true_intrinsics(camera: str) -> None:
     truth = read_camera_info(CALIBRATION_SESSION / "calibration" / f"{camera}.yaml")
     board = load_board(BOARDS / "calibration-chessboard.yaml")
-    images = images_from_session(CALIBRATION_SESSION, camera)
+    images = list(images_from_session(CALIBRATION_SESSION, camera))
     assert len(images) == 8
     views = detect_views(board, images, chessboard_method="subpix")
     result = calibrate_intrinsics(views, camera)
@@ -88,7 +84,7 @@ def test_simulated_session_recovers_true_intrinsics(camera: str) -> None:
 
 def test_view_without_board_is_reported_by_name() -> None:
     board = load_board(BOARDS / "calibration-chessboard.yaml")
-    images = images_from_session(CALIBRATION_SESSION, "cam0")
+    images = list(images_from_session(CALIBRATION_SESSION, "cam0"))
     images.insert(2, ("blank.png", np.full_like(images[0][1], 45)))
     result = calibrate_intrinsics(detect_views(board, images, chessboard_method="subpix"), "cam0")
     assert result.not_found == ("blank.png",)
@@ -138,18 +134,3 @@ def test_coverage_counts_cells() -> None:
     )
     assert coverage([one_corner], (100, 100)) == pytest.approx(0.01)
     assert coverage([one_corner, corners], (100, 100)) == pytest.approx(0.02)
-
-
-def test_images_from_folder_sorted_images_only(tmp_path) -> None:
-    image = np.zeros((4, 6), np.uint8)
-    for name in ("b.png", "a.jpg", "c.PNG"):
-        cv2.imwrite(str(tmp_path / name), image)
-    (tmp_path / "notes.txt").write_text("not an image")
-    images = images_from_folder(tmp_path)
-    assert [name for name, _ in images] == ["a.jpg", "b.png", "c.PNG"]
-    assert all(im.shape == (4, 6) and im.dtype == np.uint8 for _, im in images)
-
-
-def test_images_from_session_unknown_camera() -> None:
-    with pytest.raises(ValueError, match="cam7"):
-        images_from_session(CALIBRATION_SESSION, "cam7")

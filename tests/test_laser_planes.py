@@ -28,7 +28,7 @@ from stripescan.calibration.rig import LaserPlane, Rig, load_rig
 from stripescan.calibration.targets import Board, board_pose, detect
 from stripescan.drivers.session import SessionReader
 from stripescan.scene import load_scene
-from stripescan.triangulation.stripes import StripeSettings
+from stripescan.triangulation.stripes import StripeSettings, extract_stripe
 from stripescan.utils.transforms import invert, pose_to_matrix
 from tests.conftest import SESSIONS
 from tests.test_stripes import (
@@ -111,6 +111,13 @@ def calibration_session() -> tuple[Rig, list[SimView]]:
     return rig, views
 
 
+def stripe_pixels(
+    laser: np.ndarray, ambient: np.ndarray | None, settings: StripeSettings | None = None
+) -> np.ndarray:
+    """The centres (N, 2) px of a laser frame's stripe, found as triangulation finds them."""
+    return extract_stripe(laser, ambient, settings=settings or StripeSettings()).pixels()
+
+
 def plane_views(rig: Rig, views: list[SimView], laser: int, *, true_pose: bool) -> list:
     return [
         PlaneView(
@@ -119,8 +126,7 @@ def plane_views(rig: Rig, views: list[SimView], laser: int, *, true_pose: bool) 
             camera=rig.cameras[view.camera_index],
             T_sensor_cam=rig.T_sensor_cam[view.camera_index],
             T_cam_board=view.T_cam_board_true if true_pose else view.T_cam_board,
-            laser_image=view.lasers[laser],
-            ambient_image=view.ambient,
+            pixels=stripe_pixels(view.lasers[laser], view.ambient),
         )
         for view in views
     ]
@@ -154,7 +160,8 @@ def test_stripe_points_lie_on_the_laser_plane_and_on_the_board(session):
         k = view.camera_index
         T_board_cam = invert(view.T_cam_board_true)
         for laser in rig.lasers:
-            args = (view.lasers[laser.id], view.ambient, rig.cameras[k], view.T_cam_board_true)
+            pixels = stripe_pixels(view.lasers[laser.id], view.ambient)
+            args = (pixels, rig.cameras[k], view.T_cam_board_true)
             points = stripe_points_on_board(*args, board=SIM_BOARD)
             local = points @ T_board_cam[:3, :3].T + T_board_cam[:3, 3]
             assert np.all((local[:, 0] >= x_min) & (local[:, 0] <= x_max)), view.name
@@ -263,7 +270,7 @@ def test_no_stripe_gives_no_points():
     camera = CameraModel.from_fov("cam", 64, 48, 60.0)
     dark = np.zeros((48, 64), np.uint8)
     T_cam_board = pose_to_matrix([0, 0, 500], [0, 0, 0, 1])
-    assert stripe_points_on_board(dark, dark, camera, T_cam_board).shape == (0, 3)
+    assert stripe_points_on_board(stripe_pixels(dark, dark), camera, T_cam_board).shape == (0, 3)
 
 
 # --- real FabScanPi frames ---------------------------------------------------------------------
@@ -290,7 +297,9 @@ def fabscan_views():
 
 
 def load_fabscan_views() -> dict[int, list[PlaneView]]:
-    """Per laser, a PlaneView for each FabScanPi pattern frame, with its detected board pose."""
+    """Per laser, a PlaneView for each FabScanPi pattern frame, with its detected board pose and
+    its stripe found with the settings for the scanner's wide red stripes."""
+    settings = StripeSettings(**FABSCAN_SETTINGS)
     camera, _ = fabscan_camera()
     views: dict[int, list[PlaneView]] = {0: [], 1: []}
     for number in FABSCAN_PATTERNS:
@@ -305,7 +314,9 @@ def load_fabscan_views() -> dict[int, list[PlaneView]]:
                     camera=camera,
                     T_sensor_cam=np.eye(4),  # the scanner's planes are in its camera's frame
                     T_cam_board=T_cam_board,
-                    laser_image=red_laser_difference(fabscan_image(number + 1 + laser)),
+                    pixels=stripe_pixels(
+                        red_laser_difference(fabscan_image(number + 1 + laser)), None, settings
+                    ),
                 )
             )
     return views
@@ -318,19 +329,14 @@ def test_fabscan_planes_agree_with_the_scanners_calibration(fabscan_views):
     (in 068, 071, 074 and 077 the stripe misses the board). Laser 1, which the configuration
     has no plane for: (-0.8476, -0.0196, 0.5303), 75.53 mm, residual 0.10 mm, 16 views, 0.8°
     and 1.1 mm from SOURCE.txt's own computation. Board normals span 43° and 53°."""
-    settings = StripeSettings(**FABSCAN_SETTINGS)
     _, reference = fabscan_camera()
-    laser0 = calibrate_laser_plane(
-        0, fabscan_views[0], board=FABSCAN_BOARD, stripe_settings=settings
-    )
+    laser0 = calibrate_laser_plane(0, fabscan_views[0], board=FABSCAN_BOARD)
     degrees, mm = plane_error(laser0.plane, reference)
     assert degrees < 1.0 and mm < 1.5, (degrees, mm)
     assert laser0.residual_mm < 0.2
     assert laser0.camera_disagreement_deg is None  # one camera
     assert "068" not in laser0.views
-    laser1 = calibrate_laser_plane(
-        1, fabscan_views[1], board=FABSCAN_BOARD, stripe_settings=settings
-    )
+    laser1 = calibrate_laser_plane(1, fabscan_views[1], board=FABSCAN_BOARD)
     assert laser1.residual_mm < 0.2
     # SOURCE.txt's own computation from these frames (its compute_reference.py)
     normal = np.array([-0.840, -0.022, 0.542])

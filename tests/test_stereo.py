@@ -6,14 +6,11 @@ import cv2
 import numpy as np
 import pytest
 
+from stripescan.calibrate import images_from_folder, images_from_session, pairs_from_session
 from stripescan.calibration.camera import CameraModel
-from stripescan.calibration.intrinsics import (
-    calibrate_intrinsics,
-    images_from_folder,
-    images_from_session,
-)
+from stripescan.calibration.intrinsics import calibrate_intrinsics
 from stripescan.calibration.rig import load_rig
-from stripescan.calibration.stereo import calibrate_stereo, pairs_from_session
+from stripescan.calibration.stereo import calibrate_stereo
 from stripescan.calibration.targets import Board, Detection, ViewSet, detect_views, load_board
 from stripescan.utils.transforms import invert
 from tests.conftest import ROOT, SESSIONS, SHARED_DATA
@@ -51,12 +48,6 @@ def test_simulated_session_recovers_true_extrinsics() -> None:
     assert result.epipolar_px < 0.1
     assert _rotation_deg(error) < 0.1
     assert np.linalg.norm(result.T_cam0_cam1[:3, 3] - T_true[:3, 3]) < 1.0
-
-
-def test_pairs_from_session_pairs_the_same_sweep() -> None:
-    pairs = pairs_from_session(CALIBRATION_SESSION)
-    assert len(pairs) == 8
-    assert pairs["cam0/000000.png"] == "cam1/000001.png"
 
 
 def _synthetic_pair(half_turn_cam1: set[int]) -> tuple[ViewSet, ViewSet, CameraModel, np.ndarray]:

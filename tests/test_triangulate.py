@@ -5,10 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from stripescan.calibration.planes import Plane
 from stripescan.calibration.rig import load_rig
 from stripescan.cli import main
 from stripescan.triangulate import triangulate_session
-from stripescan.triangulation.geometry import PlaneInCamera, mm_per_px
+from stripescan.triangulation.geometry import mm_per_px
 from stripescan.triangulation.ply import read_ply_fields
 from stripescan.triangulation.voxels import compare_voxels
 from stripescan.truth import match_to_truth, read_true_stripes, read_true_voxels
@@ -38,7 +39,7 @@ def _errors(result, truth):
     for k, _ in enumerate(rig.cameras):
         for plane in rig.lasers:
             here = (camera == k) & (laser == plane.id)
-            seen = PlaneInCamera.of(plane, rig.T_sensor_cam[k])
+            seen = Plane.of(plane, rig.T_sensor_cam[k])
             gain[here] = mm_per_px(pixels[here], rig.cameras[k], seen, "vertical")
     error_mm = np.linalg.norm(points.points_mm[matched] - truth.points_mm[index], axis=1)
     error_px = points.centre_px[matched] - truth.col[index]
