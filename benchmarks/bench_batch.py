@@ -21,11 +21,11 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from benchmarks.figures import Figure
-from stripescan import batch
-from stripescan.replay_config import PictureSettings, ReplayConfig
-from stripescan.scene import load_scene
+from stripescan.config.replay_config import PictureSettings, ReplayConfig
+from stripescan.config.scene import load_scene
 from stripescan.simulator.record import simulate
-from stripescan.triangulate import triangulate_session
+from stripescan.workflows import batch_replay as batch
+from stripescan.workflows.session_triangulation import triangulate_session
 from tests.conftest import SESSIONS
 from tests.simulated import short_scene
 

@@ -11,12 +11,12 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from benchmarks.figures import Figure
-from stripescan.calibrate import CalibrationData, calibrate
 from stripescan.calibration.intrinsics import calibrate_intrinsics
 from stripescan.calibration.laser_planes import calibrate_laser_plane
 from stripescan.calibration.rig import load_rig
 from stripescan.calibration.targets import load_board
 from stripescan.drivers.session import SessionReader
+from stripescan.workflows.calibration_routine import CalibrationData, calibrate
 from tests.conftest import ROOT, SESSIONS, SHARED_DATA
 from tests.test_intrinsics import _left_views
 from tests.test_laser_planes import (

@@ -16,11 +16,11 @@ from pathlib import Path
 import numpy as np
 
 from benchmarks.figures import Figure
+from stripescan.config.rig_config import load_rig_config
 from stripescan.drivers.boards.board_dialects import BOARD_DIALECTS
 from stripescan.drivers.emulator.board_emulator import BoardEmulator
 from stripescan.drivers.session import SessionReader, SessionWriter
-from stripescan.rig_config import load_rig_config
-from stripescan.scan import scan
+from stripescan.workflows.scanning import scan
 
 ROOT = Path(__file__).resolve().parents[1]
 FIXTURE = ROOT / "fixtures" / "sessions" / "fig10"

@@ -17,10 +17,10 @@ from dataclasses import replace
 import numpy as np
 
 from benchmarks.figures import Figure
-from stripescan.modelling import load_cad, model_voxels
-from stripescan.pictures import PAPER_ERROR_MM, PAPER_NODES
-from stripescan.replay_config import DensitySettings, ModelSettings, ReplayConfig
-from stripescan.triangulate import triangulate_session
+from stripescan.config.replay_config import DensitySettings, ModelSettings, ReplayConfig
+from stripescan.report.pictures import PAPER_ERROR_MM, PAPER_NODES
+from stripescan.workflows.obstacle_models import load_cad, model_voxels
+from stripescan.workflows.session_triangulation import triangulate_session
 from tests.conftest import SESSIONS
 from tests.pcl_clouds import PCL, VOXEL_MM, milk_voxels, mug_voxels
 

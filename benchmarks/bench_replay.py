@@ -18,8 +18,8 @@ from tests.conftest import SESSIONS
 NODES = "50,100,150,200,250"
 _CHILD = """
 import json, sys, time
-from stripescan.replay import replay
-from stripescan.replay_config import ModelSettings, ReplayConfig
+from stripescan.workflows.replay import replay
+from stripescan.config.replay_config import ModelSettings, ReplayConfig
 config = ReplayConfig(model=ModelSettings(nodes=tuple(int(n) for n in sys.argv[3].split(","))))
 started = time.perf_counter()
 report = replay(sys.argv[1], sys.argv[2], config).report

@@ -14,12 +14,12 @@ import cv2
 import numpy as np
 
 from benchmarks.figures import Figure
-from stripescan.scene import load_scene
+from stripescan.config.scene import load_scene
 from stripescan.simulator.imaging import read_imaging
-from stripescan.simulator.poses import scan_path
 from stripescan.simulator.record import frame_rng
 from stripescan.simulator.render import Renderer
-from stripescan.simulator.rig_model import read_sim_rig
+from stripescan.simulator.scan_path import scan_path
+from stripescan.simulator.simulated_rig import read_sim_rig
 
 SCENE = Path(__file__).resolve().parents[1] / "fixtures" / "scenes" / "fig10.yaml"
 SWEEPS = 6

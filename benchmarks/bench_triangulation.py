@@ -11,9 +11,9 @@ import numpy as np
 
 from benchmarks.figures import Figure
 from stripescan.drivers.session import SessionReader
-from stripescan.triangulate import triangulate_session
+from stripescan.simulator.truth_files import match_to_truth, read_true_stripes, read_true_voxels
 from stripescan.triangulation.voxels import compare_voxels
-from stripescan.truth import match_to_truth, read_true_stripes, read_true_voxels
+from stripescan.workflows.session_triangulation import triangulate_session
 from tests.conftest import SESSIONS
 
 FIG10 = SESSIONS / "fig10"

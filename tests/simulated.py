@@ -6,8 +6,8 @@ from pathlib import Path
 
 import yaml
 
+from stripescan.config.scene import load_scene
 from stripescan.drivers.session import SessionReader
-from stripescan.scene import load_scene
 from stripescan.simulator.record import simulate
 from tests.conftest import SCENES
 

@@ -8,13 +8,13 @@ from pathlib import Path
 import pytest
 import yaml
 
+from stripescan.config.rig_config import load_rig_config
 from stripescan.drivers.backends import Backends
 from stripescan.drivers.boards.board_dialects import BOARD_DIALECTS
 from stripescan.drivers.boards.laser_board import LaserBoard
 from stripescan.drivers.cameras.camera import Camera
 from stripescan.drivers.cameras.camera_backends import CAMERA_BACKENDS
 from stripescan.drivers.emulator.board_emulator import FIRMWARES
-from stripescan.rig_config import load_rig_config
 from stripescan.utils.validation import FieldError
 from tests.conftest import ROOT
 

@@ -12,13 +12,13 @@ import numpy as np
 import pytest
 import yaml
 
-from stripescan import batch
 from stripescan.cli import main
-from stripescan.replay import replay
-from stripescan.replay_config import ModelSettings, PictureSettings, ReplayConfig
-from stripescan.scene import load_scene
+from stripescan.config.replay_config import ModelSettings, PictureSettings, ReplayConfig
+from stripescan.config.scene import load_scene
 from stripescan.simulator.record import simulate
-from stripescan.triangulate import triangulate_session
+from stripescan.workflows import batch_replay as batch
+from stripescan.workflows.replay import replay
+from stripescan.workflows.session_triangulation import triangulate_session
 from tests.conftest import SESSIONS
 from tests.simulated import short_scene
 from tests.test_replay import _without_times

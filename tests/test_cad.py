@@ -9,9 +9,9 @@ import open3d as o3d
 import pytest
 from scipy.spatial import cKDTree
 
+from stripescan.config.scene import load_scene
 from stripescan.modeling.cad import DEFAULT_THRESHOLD_VOXELS, CadModel, subtract_cad
 from stripescan.modeling.shapes import Shape
-from stripescan.scene import load_scene
 from tests.conftest import SESSIONS
 
 FIG10 = SESSIONS / "fig10" / "truth"

@@ -10,7 +10,13 @@ import pytest
 import yaml
 from scipy.spatial.transform import Rotation
 
-from stripescan.calibrate import (
+from stripescan.calibration.camera_info import read_camera_info
+from stripescan.calibration.rig import load_rig
+from stripescan.calibration.targets import load_board
+from stripescan.cli import main
+from stripescan.drivers.emulator.board_emulator import BoardEmulator
+from stripescan.drivers.session import SessionReader
+from stripescan.workflows.calibration_routine import (
     CalibrationData,
     GateLimits,
     calibrate,
@@ -19,12 +25,6 @@ from stripescan.calibrate import (
     pairs_from_session,
     write_rig,
 )
-from stripescan.calibration.camera_info import read_camera_info
-from stripescan.calibration.rig import load_rig
-from stripescan.calibration.targets import load_board
-from stripescan.cli import main
-from stripescan.drivers.emulator.board_emulator import BoardEmulator
-from stripescan.drivers.session import SessionReader
 from tests.conftest import ROOT, SESSIONS, SHARED_DATA
 
 SESSION = SESSIONS / "calibration"

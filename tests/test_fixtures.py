@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 import yaml
 
+from stripescan.config.scene import load_scene
 from stripescan.drivers.session import SessionReader
-from stripescan.scene import load_scene
 from stripescan.simulator.record import VOXELS_FILE, simulate
 from tests.conftest import ROOT, SCENES, SESSIONS
 

@@ -26,8 +26,8 @@ from stripescan.calibration.laser_planes import (
 )
 from stripescan.calibration.rig import LaserPlane, Rig, load_rig
 from stripescan.calibration.targets import Board, board_pose, detect
+from stripescan.config.scene import load_scene
 from stripescan.drivers.session import SessionReader
-from stripescan.scene import load_scene
 from stripescan.triangulation.stripes import StripeSettings, extract_stripe
 from stripescan.utils.transforms import invert, pose_to_matrix
 from tests.conftest import SESSIONS

@@ -7,7 +7,7 @@ import shutil
 import pytest
 import yaml
 
-from stripescan.output_folder import (
+from stripescan.workflows.output_folder import (
     REPORT_YAML,
     OutputConflict,
     session_fingerprint,

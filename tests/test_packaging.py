@@ -74,9 +74,11 @@ def test_the_wheel_holds_one_top_level_name_and_every_module(tmp_path):
 
 def test_every_module_imports_by_its_one_name_alone(tmp_path):
     # From a folder outside the checkout, so that no bare folder name can be found by accident.
+    # A __main__ module is a script: importing it runs the command.
+    names = sorted(name for name in _modules() if not name.endswith(".__main__"))
     script = (
         "import importlib, sys\n"
-        f"for name in {sorted(_modules())!r}:\n"
+        f"for name in {names!r}:\n"
         "    importlib.import_module(name)\n"
         f"bare = sorted(m for m in sys.modules if m.split('.')[0] in {BARE_NAMES!r})\n"
         "assert not bare, bare\n"

@@ -14,7 +14,7 @@ import pytest
 from matplotlib.colors import to_rgb
 from matplotlib.figure import Figure
 
-from stripescan import pictures, render_worker
+from stripescan.report import pictures, render_worker
 
 WIDTH, HEIGHT = 1024, 768
 
@@ -224,7 +224,7 @@ def _run_worker_on(scene: dict[str, np.ndarray], folder: Path) -> np.ndarray:
     """The worker's picture of ``scene``, skipping the test where Open3D cannot render."""
     np.savez(folder / "scene.npz", **scene)
     done = subprocess.run(
-        [sys.executable, "-m", "stripescan.render_worker", "scene.npz", "image.npy"],
+        [sys.executable, "-m", "stripescan.report.render_worker", "scene.npz", "image.npy"],
         cwd=folder,
         capture_output=True,
         text=True,

@@ -10,13 +10,13 @@ import pytest
 import yaml
 
 from stripescan.cli import main
+from stripescan.config.replay_config import ModelSettings, PictureSettings, ReplayConfig
+from stripescan.config.scene import load_scene
 from stripescan.drivers.session import SessionReader
-from stripescan.pictures import PAPER_ERROR_MM
-from stripescan.replay import replay
-from stripescan.replay_config import ModelSettings, PictureSettings, ReplayConfig
-from stripescan.scene import load_scene
+from stripescan.report.pictures import PAPER_ERROR_MM
 from stripescan.simulator.record import simulate
 from stripescan.triangulation.ply import read_ply_fields
+from stripescan.workflows.replay import replay
 from tests.conftest import SESSIONS
 from tests.simulated import short_scene
 

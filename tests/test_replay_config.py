@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 import yaml
 
-from stripescan.replay_config import (
+from stripescan.config.replay_config import (
     ReplayConfig,
     default_config_text,
     gng_defaults,

@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from stripescan.rig_config import load_rig_config
+from stripescan.config.rig_config import load_rig_config
 from stripescan.utils.validation import FieldError
 from tests.conftest import ROOT
 

@@ -7,8 +7,8 @@ import numpy as np
 import open3d as o3d
 import yaml
 
+from stripescan.config.scene import load_scene
 from stripescan.drivers.session import SessionReader
-from stripescan.scene import load_scene
 from stripescan.simulator.record import simulate
 from tests.conftest import SCENES
 from tests.simulated import floor_and

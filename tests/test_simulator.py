@@ -11,10 +11,10 @@ import pytest
 import yaml
 
 from stripescan.calibration.rig import load_rig
+from stripescan.config.scene import load_scene
 from stripescan.drivers.session import SessionReader
-from stripescan.scene import load_scene
 from stripescan.simulator.record import STRIPES_FILE, VOXELS_FILE, simulate
-from stripescan.truth import read_true_stripes
+from stripescan.simulator.truth_files import read_true_stripes
 from stripescan.utils.transforms import invert
 from stripescan.utils.validation import FieldError
 from tests.simulated import floor_and, short_scene

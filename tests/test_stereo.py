@@ -6,13 +6,17 @@ import cv2
 import numpy as np
 import pytest
 
-from stripescan.calibrate import images_from_folder, images_from_session, pairs_from_session
 from stripescan.calibration.camera import CameraModel
 from stripescan.calibration.intrinsics import calibrate_intrinsics
 from stripescan.calibration.rig import load_rig
 from stripescan.calibration.stereo import calibrate_stereo
 from stripescan.calibration.targets import Board, Detection, ViewSet, detect_views, load_board
 from stripescan.utils.transforms import invert
+from stripescan.workflows.calibration_routine import (
+    images_from_folder,
+    images_from_session,
+    pairs_from_session,
+)
 from tests.conftest import ROOT, SESSIONS, SHARED_DATA
 
 OPENCV_STEREO = SHARED_DATA / "opencv_stereo"

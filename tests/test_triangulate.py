@@ -8,11 +8,11 @@ import pytest
 from stripescan.calibration.planes import Plane
 from stripescan.calibration.rig import load_rig
 from stripescan.cli import main
-from stripescan.triangulate import triangulate_session
+from stripescan.simulator.truth_files import match_to_truth, read_true_stripes, read_true_voxels
 from stripescan.triangulation.geometry import mm_per_px
 from stripescan.triangulation.ply import read_ply_fields
 from stripescan.triangulation.voxels import compare_voxels
-from stripescan.truth import match_to_truth, read_true_stripes, read_true_voxels
+from stripescan.workflows.session_triangulation import triangulate_session
 from tests.conftest import SESSIONS
 
 FIG10 = SESSIONS / "fig10"

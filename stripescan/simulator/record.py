@@ -14,13 +14,13 @@ import numpy as np
 import yaml
 
 from stripescan.calibration.rig import save_rig
+from stripescan.config.scene import Scene
 from stripescan.drivers.session import CameraSpec, SessionWriter
-from stripescan.scene import Scene
 from stripescan.simulator.imaging import read_imaging
-from stripescan.simulator.poses import scan_path
 from stripescan.simulator.render import Renderer
-from stripescan.simulator.rig_model import read_sim_rig
-from stripescan.simulator.truth import StripeTruth, stripe_truth
+from stripescan.simulator.scan_path import scan_path
+from stripescan.simulator.simulated_rig import read_sim_rig
+from stripescan.simulator.stripe_truth import StripeTruth, stripe_truth
 from stripescan.utils.transforms import matrix_to_pose
 
 # Simulated clock: sweeps start SWEEP_PERIOD_NS apart, frames within one FRAME_PERIOD_NS apart.

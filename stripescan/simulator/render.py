@@ -14,10 +14,10 @@ import numpy as np
 import open3d as o3d
 
 from stripescan.calibration.camera import CameraModel
+from stripescan.config.scene import Scene
 from stripescan.modeling.shapes import raycasting_scene
-from stripescan.scene import Scene
 from stripescan.simulator.imaging import Imaging
-from stripescan.simulator.rig_model import LaserProjector, SimRig
+from stripescan.simulator.simulated_rig import LaserProjector, SimRig
 from stripescan.simulator.texture import TargetTexture
 
 # Grey level of a white surface facing a laser, at this distance, is the laser's peak_dn; a line

@@ -5,7 +5,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from stripescan.scene import Target
+from stripescan.config.scene import Target
 
 BLACK_ALBEDO = 0.05
 WHITE_ALBEDO = 0.9

@@ -11,7 +11,7 @@ A scene YAML holds, all lengths in mm and angles in degrees, poses in the world 
          pose: {position_mm: [500, 500, -5], rotation_deg: [0, 0, 0]}}
     target: {kind: chessboard, inner_corners: [9, 6], square_mm: 25,
              pose: {position_mm: [...], rotation_deg: [...]}}      # calibration scenes only
-    rig: {...}        # stripescan.simulator.rig_model, defaults when absent
+    rig: {...}        # stripescan.simulator.simulated_rig, defaults when absent
     imaging: {...}    # stripescan.simulator.imaging, defaults when absent
     path: {kind: raster, ...} or {kind: views, views: [...]}
 

@@ -3,19 +3,19 @@
 Two levels of parallelism, both as Dask tasks:
 
 - each session is one task, :func:`replay_session`, which runs the whole replay of
-  :mod:`stripescan.replay` on one worker — modelling included — and returns a small
+  :mod:`stripescan.workflows.replay` on one worker — modelling included — and returns a small
   :class:`SessionOutcome`;
 - a session of more than ``chunk_sweeps`` sweeps first has its stripe extraction and
   triangulation split into chunks of whole sweeps (a sweep's laser frames need its ambient
   frame, and the cameras are cross-checked within a sweep), one task each; the session's task
-  merges their voxel grids (:func:`~stripescan.triangulate.merge_triangulations`: the hit
-  counts of a serial run exactly, its centroids to float rounding) and models the result.
+  merges their voxel grids (``session_triangulation.merge_triangulations``: the hit counts of
+  a serial run exactly, its centroids to float rounding) and models the result.
 
 Tasks take file paths, configuration and the chunks' points and grids (numpy arrays), never
 Open3D objects, and every task is idempotent: a replay writes its folder under a temporary
-name and renames it when whole (:mod:`stripescan.output_folder`), so a task that is retried
-(``retries``, for errors it raised) or run again after its worker was lost (which Dask's
-scheduler does by itself) leaves one correct result.
+name and renames it when whole (:mod:`stripescan.workflows.output_folder`), so a task that is
+retried (``retries``, for errors it raised) or run again after its worker was lost (which
+Dask's scheduler does by itself) leaves one correct result.
 
 A session that fails — an unreadable session, a missing calibration, anything a task raises —
 fails alone: the others go on, and its :class:`SessionOutcome` carries the error message.
@@ -36,10 +36,10 @@ from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, TypeVar
 
+from stripescan.config.replay_config import ReplayConfig
 from stripescan.drivers.session import SessionReader
-from stripescan.replay import replay
-from stripescan.replay_config import ReplayConfig
-from stripescan.triangulate import (
+from stripescan.workflows.replay import replay
+from stripescan.workflows.session_triangulation import (
     Triangulation,
     TriangulationSettings,
     merge_triangulations,
@@ -169,7 +169,7 @@ def replay_session(
     cad_scene: str | Path | None = None,
     chunks: Sequence[Triangulation] = (),
 ) -> SessionOutcome:
-    """Replay ``session`` into ``out`` (:func:`stripescan.replay.replay`), from the
+    """Replay ``session`` into ``out`` (:func:`stripescan.workflows.replay.replay`), from the
     triangulations of ``chunks`` of its sweeps when given (all of them, in sweep order), and
     say how it went: the task of one session."""
     started = time.perf_counter()
@@ -191,7 +191,7 @@ def triangulate_in_chunks(
 ) -> Triangulation:
     """The triangulation of ``session`` (with its recorded calibration), its sweeps split into
     tasks of ``chunk_sweeps`` on ``client``'s cluster and merged here: the grid of a serial
-    :func:`~stripescan.triangulate.triangulate_session`, hit for hit."""
+    :func:`~stripescan.workflows.session_triangulation.triangulate_session`, hit for hit."""
     session = Path(session).absolute()  # for a worker in another folder
     futures = _submit_chunks(
         client, session, settings, sweep_chunks(session, chunk_sweeps), retries

@@ -11,15 +11,16 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
+import stripescan
 from stripescan import __version__
-from stripescan.calibrate import STEPS
 from stripescan.drivers.emulator.board_emulator import FIRMWARES
 from stripescan.triangulation.stripes import METHODS, StripeSettings
+from stripescan.workflows.calibration_routine import STEPS
 
 
 def _simulate(args: argparse.Namespace) -> int:
-    from stripescan.progress import ProgressBar
-    from stripescan.scene import load_scene
+    from stripescan.cli.progress import ProgressBar
+    from stripescan.config.scene import load_scene
     from stripescan.simulator.record import simulate
 
     scene = load_scene(args.scene)
@@ -66,11 +67,11 @@ def _info(args: argparse.Namespace) -> int:
 
 
 def _scan(args: argparse.Namespace) -> int:
+    from stripescan.cli.progress import ProgressBar
+    from stripescan.config.rig_config import load_rig_config
     from stripescan.drivers.boards.laser_board import BoardError
     from stripescan.drivers.cameras.camera import CameraError
-    from stripescan.progress import ProgressBar
-    from stripescan.rig_config import load_rig_config
-    from stripescan.scan import Terminated, scan
+    from stripescan.workflows.scanning import Terminated, scan
 
     config = load_rig_config(args.rig)
 
@@ -119,11 +120,14 @@ def _scan_stopped(reason: str, out: Path, status: int) -> int:
 
 
 def _triangulate(args: argparse.Namespace) -> int:
-    from stripescan.progress import ProgressBar
-    from stripescan.triangulate import TriangulationSettings, triangulate_session
+    from stripescan.cli.progress import ProgressBar
     from stripescan.triangulation.ply import write_points_ply, write_voxels_ply
     from stripescan.triangulation.stripes import StripeSettings
     from stripescan.triangulation.voxels import Lattice
+    from stripescan.workflows.session_triangulation import (
+        TriangulationSettings,
+        triangulate_session,
+    )
 
     targets = [args.out / "points.ply", args.out / "voxels.ply"]
     existing = [str(path) for path in targets if path.exists()]
@@ -167,7 +171,7 @@ def _replay_config(args: argparse.Namespace):
     """The replay configuration of --config, with --nodes over its node counts."""
     from dataclasses import replace
 
-    from stripescan.replay_config import ReplayConfig, load_replay_config
+    from stripescan.config.replay_config import ReplayConfig, load_replay_config
 
     config = ReplayConfig() if args.config is None else load_replay_config(args.config)
     if args.nodes is not None:
@@ -188,8 +192,8 @@ def _node_counts(text: str) -> tuple[int, ...]:
 
 
 def _replay(args: argparse.Namespace) -> int:
-    from stripescan.progress import ProgressBar
-    from stripescan.replay_config import default_config_text
+    from stripescan.cli.progress import ProgressBar
+    from stripescan.config.replay_config import default_config_text
 
     if args.print_config:
         sys.stdout.write(default_config_text())
@@ -201,7 +205,7 @@ def _replay(args: argparse.Namespace) -> int:
     if len(args.sessions) > 1 or args.scheduler is not None:
         from contextlib import nullcontext
 
-        from stripescan import batch
+        from stripescan.workflows import batch_replay as batch
 
         folders = batch.output_folders(args.sessions, args.out)
         dask = batch.have_dask()
@@ -253,8 +257,8 @@ def _replay_one(
     cad_scene: Path | None = None,
 ) -> int:
     """Replay one session in this process with progress bars and a summary; the exit status."""
-    from stripescan.progress import ProgressBar
-    from stripescan.replay import replay
+    from stripescan.cli.progress import ProgressBar
+    from stripescan.workflows.replay import replay
 
     result = replay(
         session,
@@ -279,9 +283,9 @@ def _replay_one(
 
 
 def _demo(args: argparse.Namespace) -> int:
-    from stripescan.replay_config import ModelSettings, ReplayConfig
+    from stripescan.config.replay_config import ModelSettings, ReplayConfig
 
-    session = Path(__file__).resolve().parents[1] / "fixtures" / "sessions" / "fig10"
+    session = Path(stripescan.__file__).resolve().parents[1] / "fixtures" / "sessions" / "fig10"
     if not session.is_dir():
         print(
             f"stripescan demo: the bundled session is not at {session}; the demo runs from a "
@@ -294,17 +298,17 @@ def _demo(args: argparse.Namespace) -> int:
 
 
 def _model(args: argparse.Namespace) -> int:
-    from stripescan.modelling import (
+    from stripescan.cli.progress import ProgressBar
+    from stripescan.triangulation.ply import read_ply_fields
+    from stripescan.utils.yaml_text import write_yaml
+    from stripescan.workflows.obstacle_models import (
         error_table,
         load_cad,
         model_voxels,
         modelling_report,
         write_models,
     )
-    from stripescan.output_folder import staged_output
-    from stripescan.progress import ProgressBar
-    from stripescan.triangulation.ply import read_ply_fields
-    from stripescan.utils.yaml_text import write_yaml
+    from stripescan.workflows.output_folder import staged_output
 
     config = _replay_config(args)
     points, _ = read_ply_fields(args.voxels)
@@ -332,10 +336,15 @@ def _model(args: argparse.Namespace) -> int:
 
 
 def _calibrate(args: argparse.Namespace) -> int:
-    from stripescan.calibrate import STEPS, CalibrationData, calibrate, write_rig
     from stripescan.calibration.rig import load_rig
     from stripescan.calibration.targets import load_board
     from stripescan.drivers.session import SessionReader
+    from stripescan.workflows.calibration_routine import (
+        STEPS,
+        CalibrationData,
+        calibrate,
+        write_rig,
+    )
 
     board = load_board(args.board)
     if args.images is not None:
@@ -382,9 +391,9 @@ def _calibrate(args: argparse.Namespace) -> int:
 
 def _capture_calibration_session(args: argparse.Namespace) -> Path:
     """Record a calibration session through the rig's devices into RIG_DIR/capture."""
-    from stripescan.progress import ProgressBar
-    from stripescan.rig_config import load_rig_config
-    from stripescan.scan import scan
+    from stripescan.cli.progress import ProgressBar
+    from stripescan.config.rig_config import load_rig_config
+    from stripescan.workflows.scanning import scan
 
     out = args.out / "capture"
     summary = scan(
@@ -400,8 +409,8 @@ def _capture_calibration_session(args: argparse.Namespace) -> Path:
 
 def _calibrate_folder(args: argparse.Namespace, board) -> int:
     """``calibrate intrinsics --images DIR --camera NAME``: one camera_info file."""
-    from stripescan.calibrate import folder_intrinsics
     from stripescan.calibration.camera_info import write_camera_info
+    from stripescan.workflows.calibration_routine import folder_intrinsics
 
     if args.step != "intrinsics" or not args.camera:
         print("stripescan calibrate: --images takes the intrinsics step and --camera NAME",

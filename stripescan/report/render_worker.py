@@ -1,5 +1,5 @@
-"""Render one scene of :mod:`stripescan.pictures` with Open3D, in a process of its own:
-``python -m stripescan.render_worker SCENE.npz IMAGE.npy``.
+"""Render one scene of :mod:`stripescan.report.pictures` with Open3D, in a process of its own:
+``python -m stripescan.report.render_worker SCENE.npz IMAGE.npy``.
 
 The scene arrives as an ``np.savez`` file of plain arrays (never pickles) holding
 already-shaded geometry in the world frame (mm), drawn unlit so the colours come out exactly as
@@ -166,7 +166,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     if fault == "hang":
         time.sleep(3600.0)
     if len(args) != 2:
-        print("usage: python -m stripescan.render_worker SCENE.npz IMAGE.npy", file=sys.stderr)
+        print(
+            "usage: python -m stripescan.report.render_worker SCENE.npz IMAGE.npy", file=sys.stderr
+        )
         return 2
     scene_path, image_path = args
     with np.load(scene_path, allow_pickle=False) as data:

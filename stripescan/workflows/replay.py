@@ -2,7 +2,7 @@
 subtraction → density → GNG models → meshes, pictures and a report.
 
 Everything lands in one output folder, written whole under a temporary name and renamed into
-place (:mod:`stripescan.output_folder`):
+place (:mod:`stripescan.workflows.output_folder`):
 
 - ``points.ply`` (camera, laser, sweep per point), ``voxels.ply`` (hits, i, j, k per voxel,
   at its centroid) and ``obstacles.ply`` (the obstacle voxels, with their cluster at the
@@ -32,12 +32,18 @@ from typing import Any
 
 import numpy as np
 
-from stripescan import __version__, pictures
+from stripescan import __version__
 from stripescan.calibration.rig import Rig, load_rig
+from stripescan.config.replay_config import ReplayConfig
 from stripescan.drivers.session import SessionReader
 from stripescan.drivers.session.session_format import AMBIENT_LASER
 from stripescan.modeling.cad import CadModel
-from stripescan.modelling import (
+from stripescan.report import pictures
+from stripescan.triangulation.ply import write_points_ply, write_voxels_ply
+from stripescan.triangulation.stripes import extract_stripe
+from stripescan.triangulation.voxels import Voxels
+from stripescan.utils.yaml_text import plain, write_yaml
+from stripescan.workflows.obstacle_models import (
     Modelling,
     error_table,
     load_cad,
@@ -45,13 +51,13 @@ from stripescan.modelling import (
     modelling_report,
     write_models,
 )
-from stripescan.output_folder import REPORT_YAML, check_output, session_fingerprint, staged_output
-from stripescan.replay_config import ReplayConfig
-from stripescan.triangulate import Triangulation, triangulate_session
-from stripescan.triangulation.ply import write_points_ply, write_voxels_ply
-from stripescan.triangulation.stripes import extract_stripe
-from stripescan.triangulation.voxels import Voxels
-from stripescan.utils.yaml_text import plain, write_yaml
+from stripescan.workflows.output_folder import (
+    REPORT_YAML,
+    check_output,
+    session_fingerprint,
+    staged_output,
+)
+from stripescan.workflows.session_triangulation import Triangulation, triangulate_session
 
 REPORT_FORMAT_VERSION = 1
 REPORT_MD = "report.md"

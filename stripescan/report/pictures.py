@@ -3,7 +3,7 @@
 and nodes (Fig. 13), a stripe image with its extracted centres, and the modelling error against
 the number of nodes beside the paper's Table 1.
 
-The three 3D pictures are drawn by Open3D in a subprocess (:mod:`stripescan.render_worker`):
+The three 3D pictures are drawn by Open3D in a subprocess (:mod:`stripescan.report.render_worker`):
 its legacy visualizer in a hidden window, which without a display renders through EGL (on
 Mesa's llvmpipe on a machine with no GPU). A process of its own, because a graphics driver that
 is missing or broken can abort, crash or hang the process it runs in; when the worker fails,
@@ -47,7 +47,8 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Patch
 from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection
 
-from stripescan import render_worker as worker
+import stripescan
+from stripescan.report import render_worker as worker
 from stripescan.triangulation.voxels import Lattice
 from stripescan.utils.atomic_files import atomic_file
 
@@ -428,7 +429,7 @@ class _Scene:
         return low - pad, high + pad
 
     def worker_arrays(self, size_px: tuple[int, int]) -> dict[str, np.ndarray]:
-        """The scene file for :mod:`stripescan.render_worker`, to fill ``size_px`` (w, h)."""
+        """The scene file for :mod:`stripescan.report.render_worker`, to fill ``size_px`` (w, h)."""
         low, high = self.bounds_mm()
         centre = (low + high) / 2
         forward = -_VIEW_DIR
@@ -530,7 +531,13 @@ def _render_open3d(scene: _Scene) -> np.ndarray:
         image_file = Path(folder) / "image.npy"
         np.savez(scene_file, **scene.worker_arrays(size))
         done = _run_worker(
-            [sys.executable, "-m", "stripescan.render_worker", str(scene_file), str(image_file)],
+            [
+                sys.executable,
+                "-m",
+                "stripescan.report.render_worker",
+                str(scene_file),
+                str(image_file),
+            ],
             folder,
         )
         said = next((line for line in reversed(done.stderr.splitlines()) if line.strip()), "")
@@ -557,7 +564,7 @@ def _run_worker(command: list[str], folder: str) -> subprocess.CompletedProcess[
     # The worker imports this very copy of the package, so that both agree on the scene file,
     # and runs in the scratch folder, so that the core file of a crash goes with it.
     env = dict(os.environ)
-    package_root = str(Path(__file__).resolve().parents[1])
+    package_root = str(Path(stripescan.__file__).resolve().parents[1])
     env["PYTHONPATH"] = os.pathsep.join(filter(None, [package_root, env.get("PYTHONPATH")]))
     try:
         return subprocess.run(

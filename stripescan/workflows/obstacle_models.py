@@ -17,12 +17,12 @@ from typing import Any
 
 import numpy as np
 
+from stripescan.config.replay_config import ReplayConfig
+from stripescan.config.scene import load_scene
 from stripescan.modeling.cad import CadModel, subtract_cad
 from stripescan.modeling.density import plane_fit_density
 from stripescan.modeling.mesh_export import write_model_mesh, write_obstacle_meshes
 from stripescan.modeling.obstacles import ObstacleModel, model_obstacles
-from stripescan.replay_config import ReplayConfig
-from stripescan.scene import load_scene
 
 
 @dataclass(frozen=True, eq=False)

@@ -5,7 +5,7 @@ any subset of them, and what it leaves out keeps its default. Sections, in the o
 run::
 
     triangulation:   stripe extraction, geometry, cross-check and voxel lattice
-                     (stripescan.triangulate.TriangulationSettings)
+                     (stripescan.workflows.session_triangulation.TriangulationSettings)
     voxels:          min_hits, the hits a voxel needs to count as occupied
     cad:             scene (a scene YAML whose ``role: cad`` shapes are the known structure;
                      null: the session's own truth/scene.yaml), threshold_voxels
@@ -35,9 +35,9 @@ import numpy as np
 from stripescan.modeling.cad import DEFAULT_THRESHOLD_VOXELS
 from stripescan.modeling.density import DEFAULT_FLOOR, DEFAULT_NEIGHBOURS
 from stripescan.modeling.gng import GrowingNeuralGas
-from stripescan.triangulate import TriangulationSettings
 from stripescan.utils.yaml_fields import FieldReader
 from stripescan.utils.yaml_text import dump_yaml, plain
+from stripescan.workflows.session_triangulation import TriangulationSettings
 
 RENDERERS = ("auto", "open3d", "matplotlib", "none")  # none: no pictures (batch runs)
 # The estimator's own parameters that the model stage sets per run, not the configuration.

@@ -19,11 +19,11 @@ from pathlib import Path
 
 from stripescan import __version__
 from stripescan.calibration.rig import save_rig
+from stripescan.config.rig_config import CameraConfig, RigConfig
 from stripescan.drivers.cameras.camera import Camera
 from stripescan.drivers.session import CameraSpec, SessionReader, SessionWriter
 from stripescan.drivers.session.session_format import format_error
 from stripescan.drivers.sweep import Sweeper
-from stripescan.rig_config import CameraConfig, RigConfig
 
 
 class Terminated(BaseException):

@@ -16,7 +16,7 @@ import numpy as np
 
 from stripescan.calibration.camera import CameraModel
 from stripescan.calibration.rig import LaserPlane, Rig
-from stripescan.simulator.poses import look_at
+from stripescan.simulator.scan_path import look_at
 from stripescan.utils.yaml_fields import FieldReader
 
 

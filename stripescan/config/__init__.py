@@ -1,0 +1,1 @@
+"""stripescan: configuration files: rig files, replay configurations and scenes."""

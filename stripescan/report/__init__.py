@@ -1,0 +1,1 @@
+"""stripescan: what a replay writes for people to read: its report and pictures."""

@@ -1,0 +1,1 @@
+"""stripescan: the workflows users run — scanning, calibrating, replaying, modelling."""
