@@ -13,7 +13,7 @@ from scipy.spatial.transform import Rotation
 from benchmarks.figures import Figure
 from stripescan.calibration.intrinsics import calibrate_intrinsics
 from stripescan.calibration.laser_planes import calibrate_laser_plane
-from stripescan.calibration.rig import load_rig
+from stripescan.calibration.rig_calibration import load_rig_calibration
 from stripescan.calibration.targets import load_board
 from stripescan.drivers.session import SessionReader
 from stripescan.workflows.calibration_routine import CalibrationData, calibrate
@@ -31,7 +31,7 @@ OPENCV_RMS_PX, OPENCV_FX = 0.39259, 535.9157  # OpenCV's published left-camera c
 
 
 def _simulated() -> list[Figure]:
-    truth = load_rig(SESSION / "calibration" / "rig.yaml")
+    truth = load_rig_calibration(SESSION / "calibration" / "rig.yaml")
     board = load_board(ROOT / "fixtures" / "boards" / "calibration-chessboard.yaml")
     started = time.perf_counter()
     run = calibrate(CalibrationData.open(SessionReader(SESSION), board), truth)

@@ -29,7 +29,7 @@ from stripescan.utils.transforms import transform_points
 
 from .camera import CameraModel
 from .planes import Plane, points_on_plane
-from .rig import LaserPlane
+from .rig_calibration import LaserPlane
 
 #: Inlier distance (mm) of the calibration's plane fit: three times the 0.1 mm RMS of good
 #: stripe points (simulated and FabScanPi alike), so that the 0.5-5 mm excursions where a

@@ -11,7 +11,7 @@ import yaml
 from scipy.spatial.transform import Rotation
 
 from stripescan.calibration.camera_info import read_camera_info
-from stripescan.calibration.rig import load_rig
+from stripescan.calibration.rig_calibration import load_rig_calibration
 from stripescan.calibration.targets import load_board
 from stripescan.cli import main
 from stripescan.drivers.emulator.board_emulator import BoardEmulator
@@ -38,14 +38,14 @@ def calibrated(tmp_path_factory):
     status = main(["calibrate", "all", "--session", str(SESSION), "--board", str(BOARD),
                    "--out", str(out), "--quiet"])  # fmt: skip
     assert status == 0
-    return load_rig(out / "rig.yaml"), out
+    return load_rig_calibration(out / "rig.yaml"), out
 
 
 def test_intrinsics_are_within_the_bounds(calibrated):
     """Measured: focal length -0.034 % (cam0) and -0.014 % (cam1), principal point within
     0.21 px."""
     rig, out = calibrated
-    for true, found in zip(load_rig(TRUTH).cameras, rig.cameras, strict=True):
+    for true, found in zip(load_rig_calibration(TRUTH).cameras, rig.cameras, strict=True):
         assert np.allclose(np.diag(found.K)[:2] / np.diag(true.K)[:2], 1.0, atol=0.002)
         assert np.allclose(found.K[:2, 2], true.K[:2, 2], atol=1.0)
         assert read_camera_info(out / f"{found.name}.yaml").K == pytest.approx(found.K)
@@ -54,7 +54,7 @@ def test_intrinsics_are_within_the_bounds(calibrated):
 def test_laser_planes_are_within_the_bounds(calibrated):
     """Measured: normals within 0.025°, offsets within 0.09 mm."""
     rig, _ = calibrated
-    for true, found in zip(load_rig(TRUTH).lasers, rig.lasers, strict=True):
+    for true, found in zip(load_rig_calibration(TRUTH).lasers, rig.lasers, strict=True):
         assert found.id == true.id
         sign = np.sign(true.normal @ found.normal)
         angle = np.degrees(np.arccos(min(1.0, abs(true.normal @ found.normal))))
@@ -65,7 +65,7 @@ def test_laser_planes_are_within_the_bounds(calibrated):
 def test_stereo_and_hand_eye_are_within_the_bounds(calibrated):
     """Measured: cam1's pose 0.043° and 0.05 mm off; hand–eye 0.018° and 0.16 mm."""
     rig, _ = calibrated
-    truth = load_rig(TRUTH)
+    truth = load_rig_calibration(TRUTH)
     for true_T, found_T, degrees, mm in (
         (truth.T_sensor_cam[1], rig.T_sensor_cam[1], 0.1, 0.5),
         (truth.T_flange_sensor, rig.T_flange_sensor, 0.1, 0.5),
@@ -77,7 +77,9 @@ def test_stereo_and_hand_eye_are_within_the_bounds(calibrated):
 
 def test_a_failed_gate_writes_nothing(tmp_path, capsys):
     data = CalibrationData.open(SessionReader(SESSION), load_board(BOARD))
-    run = calibrate(data, load_rig(TRUTH), ("intrinsics",), GateLimits(intrinsics_rms_px=0.01))
+    run = calibrate(
+        data, load_rig_calibration(TRUTH), ("intrinsics",), GateLimits(intrinsics_rms_px=0.01)
+    )
     assert not run.passed
     assert "FAIL" in run.table() and "cam0 reprojection RMS" in run.table()
     with pytest.raises(ValueError, match="not written: the calibration failed its gates"):
@@ -132,8 +134,8 @@ def test_capture_through_the_drivers_then_calibrate(tmp_path, capsys):
     assert status == 0
     assert "captured 64 frames in 8 sweeps" in capsys.readouterr().out
     assert SessionReader(out / "capture").complete
-    assert load_rig(out / "rig.yaml").cameras[0].K[0, 0] == pytest.approx(
-        load_rig(TRUTH).cameras[0].K[0, 0], rel=0.002
+    assert load_rig_calibration(out / "rig.yaml").cameras[0].K[0, 0] == pytest.approx(
+        load_rig_calibration(TRUTH).cameras[0].K[0, 0], rel=0.002
     )
 
 

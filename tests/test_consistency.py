@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from stripescan.calibration.rig import LaserPlane
+from stripescan.calibration.rig_calibration import LaserPlane
 from stripescan.triangulation.consistency import (
     CONFIRMED,
     CONTRADICTED,

@@ -24,7 +24,7 @@ from stripescan.calibration.laser_planes import (
     fit_plane,
     stripe_points_on_board,
 )
-from stripescan.calibration.rig import LaserPlane, Rig, load_rig
+from stripescan.calibration.rig_calibration import LaserPlane, RigCalibration, load_rig_calibration
 from stripescan.calibration.targets import Board, board_pose, detect
 from stripescan.config.scene import load_scene
 from stripescan.drivers.session import SessionReader
@@ -74,11 +74,11 @@ class SimView:
     lasers: dict[int, np.ndarray]
 
 
-def calibration_session() -> tuple[Rig, list[SimView]]:
+def calibration_session() -> tuple[RigCalibration, list[SimView]]:
     """The true rig and every (sweep, camera) view in which the board is detected, with the
     board pose from the ambient frame by ``board_pose`` on the true intrinsics."""
     session = SessionReader(CALIBRATION)
-    rig = load_rig(CALIBRATION / "calibration" / "rig.yaml")
+    rig = load_rig_calibration(CALIBRATION / "calibration" / "rig.yaml")
     target = load_scene(CALIBRATION / "truth" / "scene.yaml").target
     # The simulator's target frame has its origin at the board's centre; the board frame of
     # calibration.targets at corner 0, the axes alike.
@@ -118,7 +118,7 @@ def stripe_pixels(
     return extract_stripe(laser, ambient, settings=settings or StripeSettings()).pixels()
 
 
-def plane_views(rig: Rig, views: list[SimView], laser: int, *, true_pose: bool) -> list:
+def plane_views(rig: RigCalibration, views: list[SimView], laser: int, *, true_pose: bool) -> list:
     return [
         PlaneView(
             name=f"{view.name}/laser{laser}",

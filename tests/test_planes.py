@@ -10,7 +10,7 @@ from scipy.spatial.transform import Rotation
 
 from stripescan.calibration.camera import CameraModel
 from stripescan.calibration.planes import Plane, intersect_rays, points_on_plane
-from stripescan.calibration.rig import LaserPlane
+from stripescan.calibration.rig_calibration import LaserPlane
 from stripescan.triangulation.geometry import MIN_INCIDENCE_DEG
 from stripescan.utils.transforms import pose_to_matrix, transform_points
 

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import yaml
 
-from stripescan.calibration.rig import load_rig
+from stripescan.calibration.rig_calibration import load_rig_calibration
 from stripescan.config.scene import load_scene
 from stripescan.drivers.session import SessionReader
 from stripescan.simulator.record import STRIPES_FILE, VOXELS_FILE, simulate
@@ -73,7 +73,7 @@ def test_same_seed_same_session_other_seed_other_noise(short_session, tmp_path):
 
 
 def test_true_points_lie_on_laser_planes_and_project_to_true_centres(short_session):
-    rig = load_rig(short_session.calibration_dir / "rig.yaml")
+    rig = load_rig_calibration(short_session.calibration_dir / "rig.yaml")
     truth = read_truth(short_session)
     by_seq = {f.seq: f for f in short_session.frames}
     checked = 0

@@ -8,7 +8,7 @@ import pytest
 
 from stripescan.calibration.camera import CameraModel
 from stripescan.calibration.intrinsics import calibrate_intrinsics
-from stripescan.calibration.rig import load_rig
+from stripescan.calibration.rig_calibration import load_rig_calibration
 from stripescan.calibration.stereo import calibrate_stereo
 from stripescan.calibration.targets import Board, Detection, ViewSet, detect_views, load_board
 from stripescan.utils.transforms import invert
@@ -34,7 +34,7 @@ def _kept(views: ViewSet, names) -> ViewSet:
 
 
 def test_simulated_session_recovers_true_extrinsics() -> None:
-    rig = load_rig(CALIBRATION_SESSION / "calibration" / "rig.yaml")
+    rig = load_rig_calibration(CALIBRATION_SESSION / "calibration" / "rig.yaml")
     board = load_board(BOARDS / "calibration-chessboard.yaml")
     views, cameras = [], []
     for name in ("cam0", "cam1"):

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from stripescan.calibration.camera import CameraModel
-from stripescan.calibration.rig import load_rig
+from stripescan.calibration.rig_calibration import load_rig_calibration
 from stripescan.calibration.targets import (
     Board,
     Detection,
@@ -181,7 +181,7 @@ def test_simulated_board_order_and_pose_agree_across_views() -> None:
     """Every ambient view of both cameras puts corner 0 at the same world point, with the
     board's x along world x and its z into the table: a stable order and correct poses."""
     session = SessionReader(SESSIONS / "calibration")
-    rig = load_rig(session.calibration_dir / "rig.yaml")
+    rig = load_rig_calibration(session.calibration_dir / "rig.yaml")
     board = load_board(BOARDS / "calibration-chessboard.yaml")
     poses = []
     for frame in session.frames:

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from stripescan.calibration.planes import Plane
-from stripescan.calibration.rig import load_rig
+from stripescan.calibration.rig_calibration import load_rig_calibration
 from stripescan.cli import main
 from stripescan.simulator.truth_files import match_to_truth, read_true_stripes, read_true_voxels
 from stripescan.triangulation.geometry import mm_per_px
@@ -32,7 +32,7 @@ def _errors(result, truth):
     """Per matched point: 3D error (mm), centre error (px), error gain (mm/px), camera, laser."""
     points = result.points
     matched, index = match_to_truth(points.seq, points.line, truth)
-    rig = load_rig(FIG10 / "calibration" / "rig.yaml")
+    rig = load_rig_calibration(FIG10 / "calibration" / "rig.yaml")
     pixels = np.column_stack([points.centre_px, points.line])[matched]
     camera, laser = points.camera[matched], points.laser[matched]
     gain = np.empty(len(pixels))

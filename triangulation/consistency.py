@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from stripescan.calibration.rig import LaserPlane
+from stripescan.calibration.rig_calibration import LaserPlane
 
 # Defaults from the simulated rig's geometry: a camera pixel spans ~0.1° and a 0.3 px centre
 # error moves a point ~2 mm in range at 700 mm (7 mm/px, see geometry.mm_per_px).

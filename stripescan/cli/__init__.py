@@ -336,7 +336,7 @@ def _model(args: argparse.Namespace) -> int:
 
 
 def _calibrate(args: argparse.Namespace) -> int:
-    from stripescan.calibration.rig import load_rig
+    from stripescan.calibration.rig_calibration import load_rig_calibration
     from stripescan.calibration.targets import load_board
     from stripescan.drivers.session import SessionReader
     from stripescan.workflows.calibration_routine import (
@@ -363,7 +363,7 @@ def _calibrate(args: argparse.Namespace) -> int:
         if (args.out / "rig.yaml").exists()
         else session.calibration_dir / "rig.yaml"
     )
-    in_force = load_rig(in_force_path)
+    in_force = load_rig_calibration(in_force_path)
     steps = tuple(STEPS) if args.step == "all" else (args.step,)
 
     def progress(step: str) -> None:

@@ -5,7 +5,7 @@ any subset of them, and what it leaves out keeps its default. Sections, in the o
 run::
 
     triangulation:   stripe extraction, geometry, cross-check and voxel lattice
-                     (stripescan.workflows.session_triangulation.TriangulationSettings)
+                     (TriangulationSettings)
     voxels:          min_hits, the hits a voxel needs to count as occupied
     cad:             scene (a scene YAML whose ``role: cad`` shapes are the known structure;
                      null: the session's own truth/scene.yaml), threshold_voxels
@@ -35,14 +35,34 @@ import numpy as np
 from stripescan.modeling.cad import DEFAULT_THRESHOLD_VOXELS
 from stripescan.modeling.density import DEFAULT_FLOOR, DEFAULT_NEIGHBOURS
 from stripescan.modeling.gng import GrowingNeuralGas
+from stripescan.triangulation.consistency import ANGLE_TOLERANCE_DEG, RANGE_TOLERANCE_MM
+from stripescan.triangulation.geometry import MIN_INCIDENCE_DEG
+from stripescan.triangulation.stripes import StripeSettings
+from stripescan.triangulation.voxels import Lattice
 from stripescan.utils.yaml_fields import FieldReader
 from stripescan.utils.yaml_text import dump_yaml, plain
-from stripescan.workflows.session_triangulation import TriangulationSettings
 
 RENDERERS = ("auto", "open3d", "matplotlib", "none")  # none: no pictures (batch runs)
 # The estimator's own parameters that the model stage sets per run, not the configuration.
 _GNG_SET_PER_RUN = ("max_nodes", "random_state")
 _TWO_POINTS = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]])
+
+
+@dataclass(frozen=True)
+class TriangulationSettings:
+    """Every parameter of the triangulation stage: stripe extraction, geometry, the cameras'
+    cross-check, the voxel grid (``stripescan.workflows.session_triangulation``)."""
+
+    stripes: StripeSettings = field(default_factory=StripeSettings)
+    min_incidence_deg: float = MIN_INCIDENCE_DEG
+    cross_check: bool = True
+    angle_tolerance_deg: float = ANGLE_TOLERANCE_DEG
+    range_tolerance_mm: float = RANGE_TOLERANCE_MM
+    lattice: Lattice = field(default_factory=Lattice)
+    bounds_mm: tuple[tuple[float, float, float], tuple[float, float, float]] | None = (
+        (0.0, 0.0, 0.0),
+        (1000.0, 1000.0, 1000.0),
+    )
 
 
 @dataclass(frozen=True)

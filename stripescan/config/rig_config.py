@@ -39,7 +39,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from stripescan.calibration.rig import Rig, load_rig
+from stripescan.calibration.rig_calibration import RigCalibration, load_rig_calibration
 from stripescan.drivers.backends import Backends, Option
 from stripescan.drivers.boards.board_dialects import BOARD_DIALECTS
 from stripescan.drivers.boards.laser_board import LaserBoard
@@ -143,7 +143,7 @@ class RigConfig:
     path: Path
     name: str
     calibration_path: Path
-    calibration: Rig
+    calibration: RigCalibration
     lasers: tuple[int, ...]
     cameras: tuple[CameraConfig, ...]
     board: BoardConfig
@@ -160,7 +160,7 @@ def load_rig_config(path: str | Path) -> RigConfig:
     top.format_version(RIG_FORMAT_VERSION)
     folder = path.parent
     calibration_path = folder / top.text("calibration")
-    calibration = load_rig(calibration_path)
+    calibration = load_rig_calibration(calibration_path)
     lasers = _read_lasers(top, calibration)
     cameras = tuple(_read_camera(item, folder) for item in top.items("cameras"))
     ids = [camera.id for camera in cameras]
@@ -191,7 +191,7 @@ def load_rig_config(path: str | Path) -> RigConfig:
     )
 
 
-def _read_lasers(top: FieldReader, calibration: Rig) -> tuple[int, ...]:
+def _read_lasers(top: FieldReader, calibration: RigCalibration) -> tuple[int, ...]:
     calibrated = [laser.id for laser in calibration.lasers]
     lasers = tuple(top.integers("lasers", default=calibrated))
     if len(set(lasers)) != len(lasers) or not lasers:

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from stripescan.calibration.rig import save_rig
+from stripescan.calibration.rig_calibration import save_rig_calibration
 from stripescan.config.scene import Scene
 from stripescan.drivers.session import CameraSpec, SessionWriter
 from stripescan.simulator.imaging import read_imaging
@@ -77,7 +77,7 @@ def simulate(
     with SessionWriter(
         out, rig_name=rig.name, cameras=cameras, lasers=laser_ids, metadata=metadata
     ) as writer:
-        save_rig(rig.calibration(), writer.calibration_dir / "rig.yaml")
+        save_rig_calibration(rig.calibration(), writer.calibration_dir / "rig.yaml")
         for sweep, T_world_flange in enumerate(poses):
             position, quaternion = matrix_to_pose(T_world_flange)
             pose = (*position, *quaternion)

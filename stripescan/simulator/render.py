@@ -17,7 +17,7 @@ from stripescan.calibration.camera import CameraModel
 from stripescan.config.scene import Scene
 from stripescan.modeling.shapes import raycasting_scene
 from stripescan.simulator.imaging import Imaging
-from stripescan.simulator.simulated_rig import LaserProjector, SimRig
+from stripescan.simulator.simulated_rig import LaserProjector, SimulatedRig
 from stripescan.simulator.texture import TargetTexture
 
 # Grey level of a white surface facing a laser, at this distance, is the laser's peak_dn; a line
@@ -61,7 +61,7 @@ class LaserInWorld:
 class Renderer:
     """Casts camera rays into a scene and shades them; built once per scene and rig."""
 
-    def __init__(self, scene: Scene, rig: SimRig, imaging: Imaging):
+    def __init__(self, scene: Scene, rig: SimulatedRig, imaging: Imaging):
         self.scene, self.rig, self.imaging = scene, rig, imaging
         shapes = scene.all_shapes()
         self._raycaster = raycasting_scene(shapes)

@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from stripescan.calibration.camera import CameraModel
-from stripescan.calibration.rig import LaserPlane, Rig
+from stripescan.calibration.rig_calibration import LaserPlane, RigCalibration
 from stripescan.simulator.scan_path import look_at
 from stripescan.utils.yaml_fields import FieldReader
 
@@ -45,7 +45,7 @@ class LaserProjector:
 
 
 @dataclass(frozen=True, eq=False)
-class SimRig:
+class SimulatedRig:
     """Cameras with their ``T_sensor_cam``, laser projectors and the hand–eye transform."""
 
     name: str
@@ -54,9 +54,9 @@ class SimRig:
     lasers: tuple[LaserProjector, ...]
     T_flange_sensor: np.ndarray
 
-    def calibration(self) -> Rig:
+    def calibration(self) -> RigCalibration:
         """The true calibration of this head, as the rest of the suite reads it."""
-        return Rig(
+        return RigCalibration(
             name=self.name,
             cameras=self.cameras,
             T_sensor_cam=self.T_sensor_cam,
@@ -125,7 +125,7 @@ def _read_laser(item: FieldReader) -> LaserProjector:
     )
 
 
-def read_sim_rig(path: Path, data: Mapping[str, Any]) -> SimRig:
+def read_sim_rig(path: Path, data: Mapping[str, Any]) -> SimulatedRig:
     """The simulated head from a scene's ``rig`` mapping, defaults filling what is absent."""
     rig = FieldReader(path, data, "rig", allowed=("name", "cameras", "lasers", "T_flange_sensor"))
     cam_fields = ("name", "width", "height", "hfov_deg", "distortion", "position_mm", "look_at_mm")
@@ -142,7 +142,7 @@ def read_sim_rig(path: Path, data: Mapping[str, Any]) -> SimRig:
     lasers = [
         _read_laser(item) for item in rig.items("lasers", laser_fields, default=DEFAULT_LASERS)
     ]
-    return SimRig(
+    return SimulatedRig(
         name=rig.text("name", default="sim-rig"),
         cameras=tuple(c for c, _ in cameras),
         T_sensor_cam=tuple(T for _, T in cameras),

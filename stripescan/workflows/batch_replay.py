@@ -36,12 +36,11 @@ from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, TypeVar
 
-from stripescan.config.replay_config import ReplayConfig
+from stripescan.config.replay_config import ReplayConfig, TriangulationSettings
 from stripescan.drivers.session import SessionReader
 from stripescan.workflows.replay import replay
 from stripescan.workflows.session_triangulation import (
     Triangulation,
-    TriangulationSettings,
     merge_triangulations,
     triangulate_session,
 )

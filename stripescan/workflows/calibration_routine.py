@@ -20,7 +20,7 @@ import numpy as np
 from stripescan.calibration.handeye import calibrate_handeye
 from stripescan.calibration.intrinsics import IntrinsicsResult, calibrate_intrinsics
 from stripescan.calibration.laser_planes import PlaneView, calibrate_laser_plane
-from stripescan.calibration.rig import Rig, save_rig
+from stripescan.calibration.rig_calibration import RigCalibration, save_rig_calibration
 from stripescan.calibration.stereo import calibrate_stereo
 from stripescan.calibration.targets import Board, ViewSet, board_pose, detect_views
 from stripescan.drivers.session import FrameRecord, SessionReader
@@ -79,7 +79,7 @@ class GateLimits:
 class CalibrationRun:
     """What :func:`calibrate_all` found: the new rig, every gate, and the views not used."""
 
-    rig: Rig
+    rig: RigCalibration
     gates: tuple[Gate, ...]
     not_found: dict[str, tuple[str, ...]]
     notes: tuple[str, ...] = ()
@@ -181,7 +181,7 @@ class CalibrationData:
         views, sweeps = session_views(session, board)
         return cls(session, board, views, sweeps, fix_aspect_ratio, stripes or StripeSettings())
 
-    def board_poses(self, rig: Rig) -> list[tuple[FrameRecord, int, np.ndarray]]:
+    def board_poses(self, rig: RigCalibration) -> list[tuple[FrameRecord, int, np.ndarray]]:
         """Per view the board was found in: its ambient frame, the camera's index in ``rig``
         and T_cam_board (4x4, mm) through that camera's model."""
         poses = []
@@ -193,7 +193,7 @@ class CalibrationData:
                     poses.append((frame, k, board_pose(found[frame.file], camera)))
         return poses
 
-    def plane_views(self, rig: Rig) -> dict[int, list[PlaneView]]:
+    def plane_views(self, rig: RigCalibration) -> dict[int, list[PlaneView]]:
         """Per laser, every camera's frames of it in sweeps whose ambient frame shows the
         board, with the stripe's centres against that ambient frame (``stripes``); each board
         pose is solved and each ambient frame decoded once for all lasers."""
@@ -245,7 +245,9 @@ def folder_intrinsics(
     return result, intrinsics_gates(result, limits)
 
 
-def intrinsics_step(data: CalibrationData, rig: Rig, limits: GateLimits) -> tuple[Rig, list]:
+def intrinsics_step(
+    data: CalibrationData, rig: RigCalibration, limits: GateLimits
+) -> tuple[RigCalibration, list]:
     """Every camera's intrinsics from its board views. Views dropped as outliers (a corner
     mislocated) are dropped from ``data`` for the later steps too."""
     cameras, gates = [], []
@@ -262,7 +264,9 @@ def intrinsics_step(data: CalibrationData, rig: Rig, limits: GateLimits) -> tupl
     return replace(rig, cameras=tuple(cameras)), gates
 
 
-def stereo_step(data: CalibrationData, rig: Rig, limits: GateLimits) -> tuple[Rig, list]:
+def stereo_step(
+    data: CalibrationData, rig: RigCalibration, limits: GateLimits
+) -> tuple[RigCalibration, list]:
     """cam1's pose relative to cam0, intrinsics fixed; the sensor frame keeps cam0 where it is."""
     camera0, camera1 = rig.cameras[:2]
     stereo = calibrate_stereo(
@@ -280,7 +284,9 @@ def stereo_step(data: CalibrationData, rig: Rig, limits: GateLimits) -> tuple[Ri
     return replace(rig, T_sensor_cam=T_sensor_cam), gates
 
 
-def lasers_step(data: CalibrationData, rig: Rig, limits: GateLimits) -> tuple[Rig, list]:
+def lasers_step(
+    data: CalibrationData, rig: RigCalibration, limits: GateLimits
+) -> tuple[RigCalibration, list]:
     """Every laser's plane from its stripe on the board, both cameras' points together."""
     views = data.plane_views(rig)
     planes = [
@@ -314,7 +320,9 @@ def lasers_step(data: CalibrationData, rig: Rig, limits: GateLimits) -> tuple[Ri
     return replace(rig, lasers=tuple(p.plane for p in planes)), gates
 
 
-def handeye_step(data: CalibrationData, rig: Rig, limits: GateLimits) -> tuple[Rig, list]:
+def handeye_step(
+    data: CalibrationData, rig: RigCalibration, limits: GateLimits
+) -> tuple[RigCalibration, list]:
     """T_flange_sensor from cam0's board poses and the flange poses they were taken at."""
     flange, target, T_sensor_cam = [], [], []
     for frame, k, T_cam_board in data.board_poses(rig):
@@ -343,7 +351,7 @@ STEPS = {
 
 def calibrate(
     data: CalibrationData,
-    in_force: Rig,
+    in_force: RigCalibration,
     steps: tuple[str, ...] = tuple(STEPS),
     limits: GateLimits = GateLimits(),
     progress: Callable[[str], None] | None = None,
@@ -367,5 +375,5 @@ def write_rig(run: CalibrationRun, out: str | Path) -> Path:
         raise ValueError(f"{out}: not written: the calibration failed its gates ({failed})")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    save_rig(run.rig, out / "rig.yaml")
+    save_rig_calibration(run.rig, out / "rig.yaml")
     return out / "rig.yaml"

@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from stripescan import __version__
-from stripescan.calibration.rig import Rig, load_rig
+from stripescan.calibration.rig_calibration import RigCalibration, load_rig_calibration
 from stripescan.config.replay_config import ReplayConfig
 from stripescan.drivers.session import SessionReader
 from stripescan.drivers.session.session_format import AMBIENT_LASER
@@ -97,7 +97,7 @@ def replay(
     """
     session, out = Path(session), Path(out)
     reader = SessionReader(session)
-    rig = load_rig(reader.calibration_dir / "rig.yaml")
+    rig = load_rig_calibration(reader.calibration_dir / "rig.yaml")
     fingerprint = session_fingerprint(session)
     check_output(out, fingerprint)
     scene = _cad_scene(reader, cad_scene, config)
@@ -191,7 +191,7 @@ def _obstacle_clusters(modelling: Modelling) -> np.ndarray:
 def _draw_pictures(
     folder: Path,
     reader: SessionReader,
-    rig: Rig,
+    rig: RigCalibration,
     config: ReplayConfig,
     voxels: Voxels,
     modelling: Modelling,
@@ -249,7 +249,7 @@ def _draw_pictures(
 
 
 def _example_stripe(
-    reader: SessionReader, rig: Rig, config: ReplayConfig
+    reader: SessionReader, rig: RigCalibration, config: ReplayConfig
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
     """The laser frame of the first camera in the middle sweep, its centres and the lines
     rejected (at their peak pixel), or None when no such frame can be read."""

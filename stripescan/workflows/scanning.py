@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from stripescan import __version__
-from stripescan.calibration.rig import save_rig
+from stripescan.calibration.rig_calibration import save_rig_calibration
 from stripescan.config.rig_config import CameraConfig, RigConfig
 from stripescan.drivers.cameras.camera import Camera
 from stripescan.drivers.session import CameraSpec, SessionReader, SessionWriter
@@ -81,7 +81,7 @@ def scan(
             writer = stack.enter_context(SessionWriter.resume(out))
         else:
             writer = stack.enter_context(_new_session(config, out, specs))
-            save_rig(config.calibration, writer.calibration_dir / "rig.yaml")
+            save_rig_calibration(config.calibration, writer.calibration_dir / "rig.yaml")
         sweeper = Sweeper(
             cameras,
             board,

@@ -12,41 +12,20 @@ from __future__ import annotations
 import time
 from collections import Counter
 from collections.abc import Callable, Collection, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from stripescan.calibration.planes import Plane, points_on_plane
-from stripescan.calibration.rig import Rig, load_rig
+from stripescan.calibration.rig_calibration import RigCalibration, load_rig_calibration
+from stripescan.config.replay_config import TriangulationSettings
 from stripescan.drivers.session import FrameRecord, SessionReader
 from stripescan.drivers.session.session_format import AMBIENT_LASER, SessionFormatError
-from stripescan.triangulation.consistency import (
-    ANGLE_TOLERANCE_DEG,
-    CONTRADICTED,
-    RANGE_TOLERANCE_MM,
-    cross_check,
-)
-from stripescan.triangulation.geometry import MIN_INCIDENCE_DEG
-from stripescan.triangulation.stripes import REJECT_NAMES, StripeSettings, extract_stripe
-from stripescan.triangulation.voxels import Lattice, VoxelGrid
+from stripescan.triangulation.consistency import CONTRADICTED, cross_check
+from stripescan.triangulation.stripes import REJECT_NAMES, extract_stripe
+from stripescan.triangulation.voxels import VoxelGrid
 from stripescan.utils.transforms import transform_points
-
-
-@dataclass(frozen=True)
-class TriangulationSettings:
-    """Every parameter of the stage: stripe extraction, geometry, cross-check, voxel grid."""
-
-    stripes: StripeSettings = field(default_factory=StripeSettings)
-    min_incidence_deg: float = MIN_INCIDENCE_DEG
-    cross_check: bool = True
-    angle_tolerance_deg: float = ANGLE_TOLERANCE_DEG
-    range_tolerance_mm: float = RANGE_TOLERANCE_MM
-    lattice: Lattice = field(default_factory=Lattice)
-    bounds_mm: tuple[tuple[float, float, float], tuple[float, float, float]] | None = (
-        (0.0, 0.0, 0.0),
-        (1000.0, 1000.0, 1000.0),
-    )
 
 
 @dataclass(frozen=True, eq=False)
@@ -101,9 +80,9 @@ class Triangulation:
 
 def triangulate_session(
     session: SessionReader | str | Path,
-    settings: TriangulationSettings = TriangulationSettings(),
+    settings: TriangulationSettings = TriangulationSettings(),  # noqa: B008 - frozen
     *,
-    rig: Rig | None = None,
+    rig: RigCalibration | None = None,
     progress: Callable[[int, int], None] | None = None,
     sweeps: Collection[int] | None = None,
 ) -> Triangulation:
@@ -116,7 +95,7 @@ def triangulate_session(
     """
     started = time.perf_counter()
     reader = session if isinstance(session, SessionReader) else SessionReader(session)
-    rig = load_rig(reader.calibration_dir / "rig.yaml") if rig is None else rig
+    rig = load_rig_calibration(reader.calibration_dir / "rig.yaml") if rig is None else rig
     grid = VoxelGrid(settings.lattice, settings.bounds_mm)
     rejected: Counter[str] = Counter()
     verdicts: Counter[int] = Counter()
@@ -181,7 +160,7 @@ def merge_triangulations(parts: Sequence[Triangulation]) -> Triangulation:
 
 def _sweep_points(
     reader: SessionReader,
-    rig: Rig,
+    rig: RigCalibration,
     frames: tuple[FrameRecord, ...],
     settings: TriangulationSettings,
     rejected: Counter[str],

@@ -1,9 +1,10 @@
-"""The sensor rig and its file ``rig.yaml``: cameras, laser planes and the hand–eye transform.
+"""The calibration of the sensor rig and its file ``rig.yaml``: the cameras, their poses in the
+sensor frame, the laser planes and the hand–eye transform.
 
 Frames: the sensor frame is the rig's own (mm); ``T_sensor_cam[k]`` maps points in camera k's
 optical frame to the sensor frame, ``T_flange_sensor`` maps the sensor frame to the robot's
-flange frame. Layout of rig.yaml (lengths in mm, poses as position + quaternion x, y, z, w; a
-pose may instead be given as ``matrix``, a 4x4 list of rows)::
+flange frame. Layout of rig.yaml (lengths in mm; poses as position + quaternion x, y, z, w, or
+in the suite's other pose forms, ``stripescan.utils.yaml_fields``)::
 
     format_version: 1
     name: sim-rig
@@ -45,8 +46,8 @@ from .camera_info import read_camera_info, write_camera_info
 FORMAT_VERSION = 1
 STRIPE_ORIENTATIONS = ("vertical", "horizontal")
 
-# save_rig writes each camera to "<name>.yaml" beside rig.yaml, so a name must be a plain file
-# name: no separators, no leading dot (hidden files, "..").
+# save_rig_calibration writes each camera to "<name>.yaml" beside rig.yaml, so a name must be a
+# plain file name: no separators, no leading dot (hidden files, "..").
 _FILE_SAFE_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]*")
 _FILE_SAFE_EXPECTED = "a name usable in file names (letters, digits, _ . -; not first . or -)"
 _TOP_KEYS = ("format_version", "name", "cameras", "lasers", "T_flange_sensor", "stripe_orientation")
@@ -99,8 +100,8 @@ class LaserPlane:
 
 
 @dataclass(frozen=True, eq=False)
-class Rig:
-    """A calibrated laser-stripe sensor.
+class RigCalibration:
+    """The calibration of a laser-stripe sensor rig, as rig.yaml holds it.
 
     ``T_sensor_cam[k]`` (4x4) maps points in ``cameras[k]``'s optical frame to the sensor frame;
     ``T_flange_sensor`` (4x4, hand–eye) maps the sensor frame to the flange frame; both in mm.
@@ -188,7 +189,7 @@ def _read_camera(item: FieldReader, folder: Path) -> tuple[CameraModel, np.ndarr
     return camera, item.pose("T_sensor_cam")
 
 
-def load_rig(path: str | os.PathLike[str]) -> Rig:
+def load_rig_calibration(path: str | os.PathLike[str]) -> RigCalibration:
     """Read rig.yaml and the camera_info files it names (relative to its folder).
 
     Any problem raises FieldError naming the file (rig.yaml, or the camera_info file) and the
@@ -213,7 +214,7 @@ def load_rig(path: str | os.PathLike[str]) -> Rig:
     ]
     return top.build(
         None,
-        Rig,
+        RigCalibration,
         name=top.text("name"),
         cameras=tuple(camera for camera, _ in cameras),
         T_sensor_cam=tuple(T for _, T in cameras),
@@ -231,7 +232,7 @@ def _pose_node(T: np.ndarray) -> dict[str, list[float]]:
     }
 
 
-def save_rig(rig: Rig, path: str | os.PathLike[str]) -> None:
+def save_rig_calibration(rig: RigCalibration, path: str | os.PathLike[str]) -> None:
     """Write ``rig`` to ``path`` (rig.yaml) and each camera to ``<name>.yaml`` beside it.
 
     Each file is written atomically, the camera files first, so that rig.yaml never names a

@@ -12,14 +12,19 @@ from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from stripescan.calibration.camera import CameraModel
-from stripescan.calibration.rig import LaserPlane, Rig, load_rig, save_rig
+from stripescan.calibration.rig_calibration import (
+    LaserPlane,
+    RigCalibration,
+    load_rig_calibration,
+    save_rig_calibration,
+)
 from stripescan.utils.transforms import pose_to_matrix
 from stripescan.utils.validation import FieldError
 
 # --- the rig in memory -----------------------------------------------------------------------
 
 
-def make_rig(**changes) -> Rig:
+def make_rig(**changes) -> RigCalibration:
     arguments = {
         "name": "sim-rig",
         "cameras": (
@@ -38,7 +43,7 @@ def make_rig(**changes) -> Rig:
         "T_flange_sensor": pose_to_matrix([0.0, 0.0, 150.0], [0.0, 0.0, 1.0, 0.0]),
     }
     arguments.update(changes)
-    return Rig(**arguments)
+    return RigCalibration(**arguments)
 
 
 def test_signed_distance():
@@ -130,7 +135,7 @@ def rigid_transforms():
 
 
 @st.composite
-def rigs(draw) -> Rig:
+def rigs(draw) -> RigCalibration:
     n_cameras = draw(st.integers(1, 3))
     cameras = tuple(
         CameraModel.from_fov(f"cam{k}", 640, 480, draw(st.floats(20.0, 120.0)))
@@ -145,7 +150,7 @@ def rigs(draw) -> Rig:
         )
         for i in ids
     )
-    return Rig(
+    return RigCalibration(
         draw(st.sampled_from(["sim-rig", "welder 2", "yes", "1.0"])),
         cameras,
         tuple(draw(rigid_transforms()) for _ in cameras),
@@ -155,7 +160,7 @@ def rigs(draw) -> Rig:
     )
 
 
-def assert_same_rig(loaded: Rig, rig: Rig) -> None:
+def assert_same_rig(loaded: RigCalibration, rig: RigCalibration) -> None:
     assert loaded.name == rig.name
     assert loaded.stripe_orientation == rig.stripe_orientation
     assert [c.name for c in loaded.cameras] == [c.name for c in rig.cameras]
@@ -181,15 +186,15 @@ def assert_same_rig(loaded: Rig, rig: Rig) -> None:
 def test_save_load_round_trip(rig):
     with tempfile.TemporaryDirectory() as folder:
         path = Path(folder) / "rig.yaml"
-        save_rig(rig, path)
+        save_rig_calibration(rig, path)
         assert sorted(p.name for p in Path(folder).iterdir()) == sorted(
             ["rig.yaml", *(f"{c.name}.yaml" for c in rig.cameras)]
         )
-        assert_same_rig(load_rig(path), rig)
+        assert_same_rig(load_rig_calibration(path), rig)
 
 
 def test_saved_file_layout(tmp_path):
-    save_rig(make_rig(), tmp_path / "calibration" / "rig.yaml")
+    save_rig_calibration(make_rig(), tmp_path / "calibration" / "rig.yaml")
     document = yaml.safe_load((tmp_path / "calibration" / "rig.yaml").read_text())
     assert document["format_version"] == 1
     assert document["cameras"][1]["camera_info"] == "cam1.yaml"
@@ -200,28 +205,28 @@ def test_saved_file_layout(tmp_path):
 
 def test_a_pose_may_be_a_matrix(tmp_path):
     rig = make_rig()
-    save_rig(rig, tmp_path / "rig.yaml")
+    save_rig_calibration(rig, tmp_path / "rig.yaml")
     document = yaml.safe_load((tmp_path / "rig.yaml").read_text())
     T = rig.T_sensor_cam[1].copy()
     T[:3, 3] = [1.0, 2.0, 3.0]
     document["cameras"][1]["T_sensor_cam"] = {"matrix": T.tolist()}
     (tmp_path / "rig.yaml").write_text(yaml.safe_dump(document, default_flow_style=None))
-    np.testing.assert_array_equal(load_rig(tmp_path / "rig.yaml").T_sensor_cam[1], T)
+    np.testing.assert_array_equal(load_rig_calibration(tmp_path / "rig.yaml").T_sensor_cam[1], T)
 
 
 def test_save_refuses_a_camera_file_named_like_the_rig_file(tmp_path):
     rig = make_rig(cameras=(CameraModel.from_fov("rig", 64, 48, 60.0),), T_sensor_cam=(np.eye(4),))
     with pytest.raises(ValueError, match="rig file's name"):
-        save_rig(rig, tmp_path / "rig.yaml")
+        save_rig_calibration(rig, tmp_path / "rig.yaml")
     assert not list(tmp_path.iterdir())
 
 
 def test_an_error_in_a_camera_file_names_that_file(tmp_path):
-    save_rig(make_rig(), tmp_path / "rig.yaml")
+    save_rig_calibration(make_rig(), tmp_path / "rig.yaml")
     camera_file = tmp_path / "cam1.yaml"
     camera_file.write_text(camera_file.read_text().replace("rows: 3", "rows: 2", 1))
     with pytest.raises(FieldError) as caught:
-        load_rig(tmp_path / "rig.yaml")
+        load_rig_calibration(tmp_path / "rig.yaml")
     assert str(caught.value).startswith(f"{camera_file}: field 'camera_matrix.rows'")
 
 
@@ -386,14 +391,14 @@ BAD_FILES = {
 def test_bad_rig_files_name_the_file_and_the_field(tmp_path, case):
     change, field, words = BAD_FILES[case]
     path = tmp_path / "rig.yaml"
-    save_rig(make_rig(), path)
+    save_rig_calibration(make_rig(), path)
     original = yaml.safe_load(path.read_text())
     document = copy.deepcopy(original)
     change(document)
     assert document != original
     path.write_text(yaml.safe_dump(document, default_flow_style=None, allow_unicode=True))
     with pytest.raises(FieldError) as caught:
-        load_rig(path)
+        load_rig_calibration(path)
     message = str(caught.value)
     assert message.startswith(f"{path}: field '{field}': expected"), message
     assert words in message, message
@@ -402,11 +407,11 @@ def test_bad_rig_files_name_the_file_and_the_field(tmp_path, case):
 
 def test_stripe_orientation_defaults_to_vertical(tmp_path):
     path = tmp_path / "rig.yaml"
-    save_rig(make_rig(stripe_orientation="horizontal"), path)
+    save_rig_calibration(make_rig(stripe_orientation="horizontal"), path)
     document = yaml.safe_load(path.read_text())
     del document["stripe_orientation"]
     path.write_text(yaml.safe_dump(document))
-    assert load_rig(path).stripe_orientation == "vertical"
+    assert load_rig_calibration(path).stripe_orientation == "vertical"
 
 
 @pytest.mark.parametrize("text", ["- a\n- list\n", "name: [unclosed\n"])
@@ -414,5 +419,5 @@ def test_bad_rig_documents_name_the_file(tmp_path, text):
     path = tmp_path / "rig.yaml"
     path.write_text(text)
     with pytest.raises(FieldError) as caught:
-        load_rig(path)
+        load_rig_calibration(path)
     assert str(caught.value).startswith(f"{path}: expected")
