@@ -7,7 +7,7 @@ import pytest
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from stripescan.modeling import gng as gng_module
+from stripescan.modeling import gng_kernels
 from stripescan.modeling.gng import GRID_FROM_NODES, GrowingNeuralGas
 
 
@@ -305,31 +305,31 @@ def test_grid_search_matches_brute_search_under_moves_and_removals() -> None:
     w[1] = w[0] + [5.0, 0.0, 0.0]  # the one edge, 0–1, sets the cell size
     active = np.zeros(cap, dtype=np.bool_)
     active[:300] = True
-    nbr, _, deg = gng_module._neighbour_lists(cap, np.array([[0, 1]]), np.array([0]))
+    nbr, _, deg = gng_kernels.neighbour_lists(cap, np.array([[0, 1]]), np.array([0]))
     lo, hi = np.full(3, -50.0), np.full(3, 150.0)
-    geom, shape, head, links = gng_module._grid_build(w, active, 300, nbr, deg, lo, hi)
+    geom, shape, head, links = gng_kernels._grid_build(w, active, 300, nbr, deg, lo, hi)
     assert shape.prod() > 1000 and geom[3] < 20.0  # small cells: most moves cross some
     for step in range(3000):
         i = int(rng.integers(0, cap))
         if active[i] and rng.random() < 0.1 and active.sum() > 2:
             active[i] = False
             w[i] = np.inf
-            gng_module._grid_remove(head, links, i)
+            gng_kernels._grid_remove(head, links, i)
         elif active[i]:
             # Small and large moves, some onto cell faces and beyond the box's border.
             w[i] += rng.normal(scale=rng.choice([0.5, 20.0]), size=3)
             if step % 7 == 0:
                 w[i, 0] = np.floor(w[i, 0] / geom[3]) * geom[3] + geom[0]
             w[i] = np.clip(w[i], lo, hi)
-            gng_module._grid_moved(geom, shape, head, links, w, i)
+            gng_kernels._grid_moved(geom, shape, head, links, w, i)
         else:
             active[i] = True
             w[i] = rng.uniform(0.0, 100.0, size=3)
-            gng_module._grid_insert(geom, shape, head, links, w, i)
+            gng_kernels._grid_insert(geom, shape, head, links, w, i)
         x = rng.uniform(lo, hi)
-        assert gng_module._grid_two_nearest(
+        assert gng_kernels._grid_two_nearest(
             geom, shape, head, links, w, x[0], x[1], x[2]
-        ) == gng_module._brute_two_nearest(w, cap, x)
+        ) == gng_kernels._brute_two_nearest(w, cap, x)
 
 
 def test_grid_search_breaks_exact_ties_by_slot() -> None:
@@ -339,12 +339,12 @@ def test_grid_search_breaks_exact_ties_by_slot() -> None:
     lattice = np.stack(np.meshgrid(*[np.arange(10.0)] * 3), axis=-1).reshape(-1, 3)
     w = lattice[rng.permutation(len(lattice))]
     active = np.ones(len(w), dtype=np.bool_)
-    nbr, _, deg = gng_module._neighbour_lists(len(w), np.array([[0, 1]]), np.array([0]))
+    nbr, _, deg = gng_kernels.neighbour_lists(len(w), np.array([[0, 1]]), np.array([0]))
     lo, hi = np.zeros(3), np.full(3, 9.0)
-    grid = gng_module._grid_build(w, active, len(w), nbr, deg, lo, hi)
+    grid = gng_kernels._grid_build(w, active, len(w), nbr, deg, lo, hi)
     for x in np.concatenate([lattice[::7], lattice[::11] + 0.5]):
-        found = gng_module._grid_two_nearest(*grid, w, x[0], x[1], x[2])
-        assert found == gng_module._brute_two_nearest(w, len(w), x)
+        found = gng_kernels._grid_two_nearest(*grid, w, x[0], x[1], x[2])
+        assert found == gng_kernels._brute_two_nearest(w, len(w), x)
 
 
 def test_pick_matches_searchsorted() -> None:
@@ -355,7 +355,7 @@ def test_pick_matches_searchsorted() -> None:
         guide = np.searchsorted(cdf, np.arange(buckets) * (cdf[-1] / buckets), side="right")
         values = np.concatenate([rng.random(20_000) * cdf[-1], cdf[:50], [0.0, cdf[-1]]])
         expected = np.minimum(np.searchsorted(cdf, values, side="right"), cdf.size - 1)
-        assert np.array_equal(gng_module._pick(cdf, guide, values), expected)
+        assert np.array_equal(gng_kernels.pick(cdf, guide, values), expected)
 
 
 def test_more_edges_than_list_slots_round_trip() -> None:

@@ -14,7 +14,7 @@ import pytest
 from matplotlib.colors import to_rgb
 from matplotlib.figure import Figure
 
-from stripescan.report import pictures, render_worker
+from stripescan.report import pictures, render_worker, renderers
 
 WIDTH, HEIGHT = 1024, 768
 
@@ -22,8 +22,8 @@ WIDTH, HEIGHT = 1024, 768
 @pytest.fixture(autouse=True)
 def _clean_renderer_state(monkeypatch: pytest.MonkeyPatch) -> None:
     # Each test starts from a process where Open3D has not failed, whatever the last one did.
-    monkeypatch.setattr(pictures, "_open3d_failure", None)
-    monkeypatch.delenv(pictures.RENDERER_ENV, raising=False)
+    monkeypatch.setattr(renderers, "_open3d_failure", None)
+    monkeypatch.delenv(renderers.RENDERER_ENV, raising=False)
     monkeypatch.delenv(render_worker.FAULT_ENV, raising=False)
 
 
@@ -210,8 +210,8 @@ def test_the_cad_may_be_a_mesh(tmp_path: Path, no_worker: None) -> None:
 def test_open3d_renders_here_or_says_why(tmp_path: Path) -> None:
     try:
         used = pictures.obstacles_figure(tmp_path / "o.png", OBSTACLES, CLUSTER, renderer="open3d")
-    except pictures.RenderError as err:
-        assert pictures.open3d_unavailable_reason() == str(err)
+    except renderers.RenderError as err:
+        assert renderers.open3d_unavailable_reason() == str(err)
         assert not (tmp_path / "o.png").exists()
         pytest.skip(f"Open3D cannot render on this machine: {err}")
     assert used == "open3d"
@@ -283,23 +283,23 @@ def test_the_worker_draws_the_view_asked_for_exactly_and_always_alike(tmp_path: 
 def test_the_environment_forces_matplotlib(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, no_worker: None
 ) -> None:
-    monkeypatch.setenv(pictures.RENDERER_ENV, "matplotlib")
+    monkeypatch.setenv(renderers.RENDERER_ENV, "matplotlib")
     assert pictures.obstacles_figure(tmp_path / "o.png", OBSTACLES) == "matplotlib"
     _read(tmp_path / "o.png")
 
 
 def test_an_argument_beats_the_environment(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setenv(pictures.RENDERER_ENV, "matplotlib")
+    monkeypatch.setenv(renderers.RENDERER_ENV, "matplotlib")
     monkeypatch.setenv(render_worker.FAULT_ENV, "exit")
-    with pytest.raises(pictures.RenderError, match="status 1"):
+    with pytest.raises(renderers.RenderError, match="status 1"):
         pictures.obstacles_figure(tmp_path / "o.png", OBSTACLES, renderer="open3d")
 
 
 def test_unknown_renderers_are_refused(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     with pytest.raises(ValueError, match="renderer"):
         pictures.obstacles_figure(tmp_path / "o.png", OBSTACLES, renderer="vtk")  # type: ignore[arg-type]
-    monkeypatch.setenv(pictures.RENDERER_ENV, "vtk")
-    with pytest.raises(ValueError, match=pictures.RENDERER_ENV):
+    monkeypatch.setenv(renderers.RENDERER_ENV, "vtk")
+    with pytest.raises(ValueError, match=renderers.RENDERER_ENV):
         pictures.obstacles_figure(tmp_path / "o.png", OBSTACLES)
     assert not (tmp_path / "o.png").exists()
 
@@ -312,7 +312,7 @@ def test_a_failing_worker_falls_back_to_matplotlib(
 ) -> None:
     monkeypatch.setenv(render_worker.FAULT_ENV, fault)
     assert pictures.obstacles_figure(tmp_path / "o.png", OBSTACLES, CLUSTER) == "matplotlib"
-    assert said in (pictures.open3d_unavailable_reason() or "")
+    assert said in (renderers.open3d_unavailable_reason() or "")
     rgb = _read(tmp_path / "o.png")
     assert _pixels_of_hue(rgb, pictures.cluster_colour(1)) > DRAWN
 
@@ -334,11 +334,11 @@ def test_a_hanging_worker_is_killed_and_open3d_given_up(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     monkeypatch.setenv(render_worker.FAULT_ENV, "hang")
-    monkeypatch.setattr(pictures, "WORKER_TIMEOUT_S", 0.5)
+    monkeypatch.setattr(renderers, "WORKER_TIMEOUT_S", 0.5)
     runs = _count_worker_runs(monkeypatch)
     nodes, edges, triangles, cluster = _model()
     assert pictures.obstacles_figure(tmp_path / "o.png", OBSTACLES) == "matplotlib"
-    assert "timed out" in (pictures.open3d_unavailable_reason() or "")
+    assert "timed out" in (renderers.open3d_unavailable_reason() or "")
     # A timeout counts as a failure like any other: the next picture starts no worker, so a
     # report loses the timeout once.
     assert pictures.model_figure(tmp_path / "m.png", nodes, edges, triangles, cluster) == (
@@ -360,7 +360,7 @@ def test_after_one_failure_auto_stops_trying_open3d(
     )
     assert len(runs) == 1
     # Asked for by name, Open3D is tried again (and fails again).
-    with pytest.raises(pictures.RenderError):
+    with pytest.raises(renderers.RenderError):
         pictures.obstacles_figure(tmp_path / "again.png", OBSTACLES, renderer="open3d")
     assert len(runs) == 2
 
@@ -369,7 +369,7 @@ def test_a_failure_leaves_nothing_under_the_final_name(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     monkeypatch.setenv(render_worker.FAULT_ENV, "abort")
-    with pytest.raises(pictures.RenderError):
+    with pytest.raises(renderers.RenderError):
         pictures.obstacles_figure(tmp_path / "o.png", OBSTACLES, renderer="open3d")
     assert list(tmp_path.iterdir()) == []
 

@@ -30,7 +30,7 @@ import logging
 import os
 import time
 from collections.abc import Callable, Iterator, Sequence
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass, replace
 from functools import partial
 from pathlib import Path
@@ -266,6 +266,45 @@ def replay_batch(
         session, out = jobs[pending[future]]
         settle(pending[future], _caught(session, out, future.result))
     return [outcomes[index] for index in range(len(jobs))]
+
+
+def replay_sessions(
+    sessions: Sequence[str | Path],
+    out: str | Path,
+    config: ReplayConfig = ReplayConfig(),  # noqa: B008 - frozen
+    *,
+    scheduler: str | None = None,
+    workers: int | None = None,
+    cad_scene: str | Path | None = None,
+    chunk_sweeps: int = CHUNK_SWEEPS,
+    retries: int = 0,
+    progress: Callable[[int, int], None] | None = None,
+    warn: Callable[[str], None] = lambda message: None,
+) -> list[SessionOutcome]:
+    """Replay ``sessions`` into ``out`` (:func:`output_folders`) as a batch: on the Dask
+    scheduler at ``scheduler``, else on a local cluster of ``workers`` processes (see
+    :func:`cluster_client`), else, without Dask installed, one after another here, which
+    ``warn`` is told. ValueError for a ``scheduler`` without Dask, or two sessions of one name,
+    before any work."""
+    folders = output_folders(sessions, out)
+    dask = have_dask()
+    if not dask and scheduler is not None:
+        raise ValueError(f"--scheduler needs Dask ({INSTALL_HINT})")
+    if not dask:
+        warn(
+            "Dask is not installed, so the sessions are replayed one after another "
+            f"({INSTALL_HINT} to spread them over cores or machines)"
+        )
+    with cluster_client(scheduler, workers) if dask else nullcontext() as client:
+        return replay_batch(
+            list(zip(sessions, folders, strict=True)),
+            config,
+            client=client,
+            cad_scene=cad_scene,
+            chunk_sweeps=chunk_sweeps,
+            retries=retries,
+            progress=progress,
+        )
 
 
 def outcome_table(outcomes: Sequence[SessionOutcome]) -> str:

@@ -23,9 +23,11 @@ from stripescan.calibration.laser_planes import PlaneView, calibrate_laser_plane
 from stripescan.calibration.rig_calibration import RigCalibration, save_rig_calibration
 from stripescan.calibration.stereo import calibrate_stereo
 from stripescan.calibration.targets import Board, ViewSet, board_pose, detect_views
+from stripescan.config.rig_config import load_rig_config
 from stripescan.drivers.session import FrameRecord, SessionReader
 from stripescan.drivers.session.session_format import AMBIENT_LASER
 from stripescan.triangulation.stripes import StripeSettings, extract_stripe
+from stripescan.workflows.scanning import ScanSummary, scan
 
 #: Image file suffixes read by :func:`images_from_folder` (case-insensitive).
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
@@ -377,3 +379,34 @@ def write_rig(run: CalibrationRun, out: str | Path) -> Path:
     out.mkdir(parents=True, exist_ok=True)
     save_rig_calibration(run.rig, out / "rig.yaml")
     return out / "rig.yaml"
+
+
+def rig_in_force_path(
+    rig_dir: str | Path, session: SessionReader, given: str | Path | None = None
+) -> Path:
+    """The calibration a run starts from: ``given``, else ``rig_dir``/rig.yaml when there is
+    one, else the calibration ``session`` was recorded with."""
+    if given is not None:
+        return Path(given)
+    written = Path(rig_dir) / "rig.yaml"
+    return written if written.exists() else session.calibration_dir / "rig.yaml"
+
+
+def capture_session(
+    rig_file: str | Path,
+    rig_dir: str | Path,
+    *,
+    sweeps: int | None = None,
+    board_port: str | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> ScanSummary:
+    """Record a calibration session through the devices of the rig file ``rig_file`` into
+    ``rig_dir``/capture: ``sweeps`` board poses (default the rig file's), the board on
+    ``board_port`` (default the rig file's)."""
+    return scan(
+        load_rig_config(rig_file),
+        Path(rig_dir) / "capture",
+        sweeps=sweeps,
+        board_port=board_port,
+        progress=progress,
+    )

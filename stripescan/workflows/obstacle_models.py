@@ -8,6 +8,7 @@ work (``modeling``); this runs it with a replay configuration, times it and repo
 
 from __future__ import annotations
 
+import hashlib
 import math
 import time
 from collections.abc import Callable
@@ -23,6 +24,13 @@ from stripescan.modeling.cad import CadModel, subtract_cad
 from stripescan.modeling.density import plane_fit_density
 from stripescan.modeling.mesh_export import write_model_mesh, write_obstacle_meshes
 from stripescan.modeling.obstacles import ObstacleModel, model_obstacles
+from stripescan.report.replay_report import error_table, modelling_report
+from stripescan.triangulation.ply import read_ply_fields
+from stripescan.utils.atomic_files import write_text_atomic
+from stripescan.utils.yaml_text import write_yaml
+from stripescan.workflows.output_folder import REPORT_YAML, staged_output
+
+ERRORS_MD = "errors.md"
 
 
 @dataclass(frozen=True, eq=False)
@@ -50,6 +58,13 @@ class Modelling:
     seconds: dict[str, float] = field(default_factory=dict)
     notes: tuple[str, ...] = ()
     problems: tuple[str, ...] = ()
+
+    def obstacle_clusters(self) -> np.ndarray:
+        """Each obstacle point's cluster (K,) in the model of the most nodes; -1 with none."""
+        models = [run.model for run in self.runs if run.model is not None]
+        if not models:
+            return np.full(int(np.count_nonzero(self.obstacle)), -1)
+        return max(models, key=lambda model: len(model.nodes_mm)).cluster_of_point
 
 
 def load_cad(scene_path: str | Path) -> CadModel:
@@ -168,47 +183,30 @@ def write_models(folder: Path, modelling: Modelling) -> list[dict[str, Any]]:
     return written
 
 
-def modelling_report(modelling: Modelling) -> dict[str, Any]:
-    """The modelling stages' counts, times and results as plain values."""
-    obstacle_count = int(np.count_nonzero(modelling.obstacle))
-    models = []
-    for run in modelling.runs:
-        entry: dict[str, Any] = {"requested_nodes": run.n_nodes, "seconds": run.seconds}
-        if run.model is None:
-            entry["note"] = run.note
-        else:
-            entry.update(run.model.as_dict())
-            entry["n_clusters"] = len(run.model.obstacles)
-        models.append(entry)
-    return {
-        "cad": {
-            "threshold_mm": modelling.threshold_mm,
-            "kept": obstacle_count,
-            "removed": len(modelling.obstacle) - obstacle_count,
-            "seconds": modelling.seconds["cad"],
-        },
-        "density": {"points": obstacle_count, "seconds": modelling.seconds["density"]},
-        "models": models,
-        "notes": list(modelling.notes),
-    }
-
-
-def error_table(modelling: Modelling) -> str:
-    """The modelling errors (mm, mean ± std) by node count, as a Markdown table."""
-    lines = [
-        "| nodes | clusters | triangles | paper's measure | point to mesh | quantisation |",
-        "| ---: | ---: | ---: | ---: | ---: | ---: |",
-    ]
-    for run in modelling.runs:
-        if run.model is None:
-            lines.append(f"| {run.n_nodes} | – | – | {run.note} | | |")
-            continue
-        e = run.model.error
-        lines.append(
-            f"| {len(run.model.nodes_mm)} | {len(run.model.obstacles)} "
-            f"| {len(run.model.triangles)} "
-            f"| {e.paper_mean_mm:.2f} ± {e.paper_std_mm:.2f} "
-            f"| {e.strict_mean_mm:.2f} ± {e.strict_std_mm:.2f} "
-            f"| {e.quantisation_mean_mm:.2f} ± {e.quantisation_std_mm:.2f} |"
-        )
-    return "\n".join(lines) + "\n"
+def model_voxel_file(
+    voxels_path: str | Path,
+    out: str | Path,
+    config: ReplayConfig,
+    *,
+    cad_scene: str | Path | None = None,
+    voxel_mm: float,
+    progress: Callable[[int, int], None] | None = None,
+) -> Modelling:
+    """The modelling stages on the voxels of a PLY file (as ``stripescan triangulate`` writes
+    it) of ``voxel_mm`` voxels, the CAD of ``cad_scene`` subtracted, into the folder ``out``:
+    the meshes of :func:`write_models`, ``errors.md`` and ``report.yaml``, written whole
+    (``output_folder``); an earlier result of the same file is replaced, anything else refused.
+    """
+    voxels_path = Path(voxels_path)
+    points, _ = read_ply_fields(voxels_path)
+    cad = None if cad_scene is None else load_cad(cad_scene)
+    modelling = model_voxels(points, cad, config, voxel_mm=voxel_mm, progress=progress)
+    report = {"voxels": str(voxels_path), "cad": None if cad_scene is None else str(cad_scene)}
+    report.update(modelling_report(modelling))
+    fingerprint = hashlib.sha256(voxels_path.read_bytes()).hexdigest()[:16]
+    report["session"] = {"fingerprint": fingerprint}
+    with staged_output(out, fingerprint) as folder:
+        report["files"] = write_models(folder, modelling)
+        write_text_atomic(folder / ERRORS_MD, error_table(modelling))
+        write_yaml(folder / REPORT_YAML, report)
+    return modelling

@@ -32,34 +32,28 @@ from typing import Any
 
 import numpy as np
 
-from stripescan import __version__
-from stripescan.calibration.rig_calibration import RigCalibration, load_rig_calibration
+from stripescan.calibration.rig_calibration import load_rig_calibration
 from stripescan.config.replay_config import ReplayConfig
 from stripescan.drivers.session import SessionReader
-from stripescan.drivers.session.session_format import AMBIENT_LASER
-from stripescan.modeling.cad import CadModel
-from stripescan.report import pictures
-from stripescan.triangulation.ply import write_points_ply, write_voxels_ply
-from stripescan.triangulation.stripes import extract_stripe
+from stripescan.report.replay_pictures import draw_replay_pictures
+from stripescan.report.replay_report import replay_report, report_markdown
+from stripescan.triangulation.ply import write_points_ply
 from stripescan.triangulation.voxels import Voxels
+from stripescan.utils.atomic_files import write_text_atomic
 from stripescan.utils.yaml_text import plain, write_yaml
-from stripescan.workflows.obstacle_models import (
-    Modelling,
-    error_table,
-    load_cad,
-    model_voxels,
-    modelling_report,
-    write_models,
-)
+from stripescan.workflows.obstacle_models import Modelling, load_cad, model_voxels, write_models
 from stripescan.workflows.output_folder import (
     REPORT_YAML,
     check_output,
     session_fingerprint,
     staged_output,
 )
-from stripescan.workflows.session_triangulation import Triangulation, triangulate_session
+from stripescan.workflows.session_triangulation import (
+    Triangulation,
+    triangulate_session,
+    write_clouds,
+)
 
-REPORT_FORMAT_VERSION = 1
 REPORT_MD = "report.md"
 
 Progress = Callable[[str], Callable[[int, int], None] | None]
@@ -125,15 +119,16 @@ def replay(
 
     with staged_output(out, fingerprint) as folder:
         started = time.perf_counter()
-        files = _write_clouds(folder, triangulation, voxels, modelling)
+        files = write_clouds(folder, triangulation, voxels)
+        files.update(_write_obstacles(folder, voxels, modelling))
         files["models"] = write_models(folder, modelling)
         written = time.perf_counter() - started
         started = time.perf_counter()
-        shown = _draw_pictures(
+        shown = draw_replay_pictures(
             folder, reader, rig, config, voxels, modelling, cad, progress("pictures")
         )
         drawn = time.perf_counter() - started
-        report = _report(
+        report = replay_report(
             reader, fingerprint, config, scene, triangulation, voxels, modelling, problems
         )
         report["files"] = files
@@ -141,7 +136,7 @@ def replay(
         report["stages"]["output"] = {"seconds": written}
         report["stages"]["pictures"] = {"seconds": drawn}
         write_yaml(folder / REPORT_YAML, report)
-        (folder / REPORT_MD).write_text(_markdown(report, modelling), encoding="utf-8")
+        write_text_atomic(folder / REPORT_MD, report_markdown(report, modelling))
     log(f"wrote {out} ({len(shown)} pictures, {REPORT_YAML}, {REPORT_MD})")
     return ReplayResult(out, plain(report), tuple(problems))
 
@@ -157,177 +152,18 @@ def _cad_scene(
     return own if own.is_file() else None
 
 
-def _write_clouds(
-    folder: Path, triangulation: Triangulation, voxels: Voxels, modelling: Modelling
-) -> dict[str, Any]:
-    """points.ply, voxels.ply and obstacles.ply, each when it has a point to hold (Open3D
-    writes no empty cloud)."""
-    files: dict[str, Any] = {}
-    points = triangulation.points
-    if len(points):
-        fields = {"camera": points.camera, "laser": points.laser, "sweep": points.sweep}
-        write_points_ply(folder / "points.ply", points.points_mm, fields)
-        files["points"] = "points.ply"
-    if len(voxels):
-        write_voxels_ply(folder / "voxels.ply", voxels)
-        files["voxels"] = "voxels.ply"
+def _write_obstacles(folder: Path, voxels: Voxels, modelling: Modelling) -> dict[str, str]:
+    """obstacles.ply: the obstacle voxels with their hits and their cluster at the largest node
+    count modelled, when there is one (Open3D writes no empty cloud)."""
     obstacle = np.flatnonzero(modelling.obstacle)
-    if len(obstacle):
-        cluster = _obstacle_clusters(modelling)
-        fields = {"hits": voxels.hits[obstacle], "cluster": cluster.astype(np.int32)}
-        write_points_ply(folder / "obstacles.ply", voxels.centroid_mm[obstacle], fields)
-        files["obstacles"] = "obstacles.ply"
-    return files
-
-
-def _obstacle_clusters(modelling: Modelling) -> np.ndarray:
-    """Each obstacle voxel's cluster in the model of the most nodes, -1 with no model."""
-    models = [run.model for run in modelling.runs if run.model is not None]
-    if not models:
-        return np.full(int(np.count_nonzero(modelling.obstacle)), -1)
-    return max(models, key=lambda model: len(model.nodes_mm)).cluster_of_point
-
-
-def _draw_pictures(
-    folder: Path,
-    reader: SessionReader,
-    rig: RigCalibration,
-    config: ReplayConfig,
-    voxels: Voxels,
-    modelling: Modelling,
-    cad: CadModel | None,
-    progress: Callable[[int, int], None] | None,
-) -> dict[str, str]:
-    """Every picture of the report; returns file name → the renderer that drew it."""
-    renderer = config.pictures.renderer
-    if renderer == "none":
+    if not len(obstacle):
         return {}
-    voxel_mm = config.triangulation.lattice.voxel_mm
-    cad_geometry = np.zeros((0, 3)) if cad is None else (cad.vertices_mm, cad.triangles)
-    made = [run for run in modelling.runs if run.model is not None]
-    jobs: dict[str, Callable[[Path], str]] = {
-        "voxels.png": lambda path: pictures.voxels_figure(
-            path, voxels.centres_mm, cad_geometry, voxel_mm, renderer=renderer
-        ),
-        "obstacles.png": lambda path: pictures.obstacles_figure(
-            path,
-            voxels.centres_mm[modelling.obstacle],
-            _obstacle_clusters(modelling),
-            voxel_mm=voxel_mm,
-            renderer=renderer,
-        ),
+    fields = {
+        "hits": voxels.hits[obstacle],
+        "cluster": modelling.obstacle_clusters().astype(np.int32),
     }
-    for run in made:
-        model = run.model
-        jobs[f"model-{run.n_nodes}.png"] = lambda path, m=model: pictures.model_figure(
-            path, m.nodes_mm, m.edges, m.triangles, m.cluster, renderer=renderer
-        )
-    example = _example_stripe(reader, rig, config)
-    if example is not None:
-        jobs["stripe.png"] = lambda path: pictures.stripe_figure(path, *example)
-    if made:
-        measures = {
-            "paper's measure": "paper",
-            "point to mesh": "strict",
-            "quantisation": "quantisation",
-        }
-        errors = {
-            label: (
-                [getattr(run.model.error, f"{key}_mean_mm") for run in made],
-                [getattr(run.model.error, f"{key}_std_mm") for run in made],
-            )
-            for label, key in measures.items()
-        }
-        nodes = [run.n_nodes for run in made]  # as asked, like the paper's table
-        jobs["errors.png"] = lambda path: pictures.error_figure(path, nodes, errors)
-    shown = {}
-    for done, (name, draw) in enumerate(jobs.items(), start=1):
-        shown[name] = draw(folder / name)
-        if progress is not None:
-            progress(done, len(jobs))
-    return shown
-
-
-def _example_stripe(
-    reader: SessionReader, rig: RigCalibration, config: ReplayConfig
-) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-    """The laser frame of the first camera in the middle sweep, its centres and the lines
-    rejected (at their peak pixel), or None when no such frame can be read."""
-    sweeps = list(reader.sweeps().values())
-    if not sweeps:
-        return None
-    frames = sweeps[len(sweeps) // 2]
-    camera = reader.cameras[0].id
-    laser = [f for f in frames if f.camera == camera and f.laser != AMBIENT_LASER]
-    ambient = [f for f in frames if f.camera == camera and f.laser == AMBIENT_LASER]
-    if not laser:
-        return None
-    try:
-        image = reader.read_image(laser[0])
-        background = reader.read_image(ambient[0]) if ambient else None
-    except ValueError:
-        return None
-    stripe = extract_stripe(
-        image,
-        background,
-        orientation=rig.stripe_orientation,
-        settings=config.triangulation.stripes,
-    )
-    return image, stripe.pixels(), np.zeros((0, 2))
-
-
-def _report(
-    reader: SessionReader,
-    fingerprint: str,
-    config: ReplayConfig,
-    scene: Path | None,
-    triangulation: Triangulation,
-    voxels: Voxels,
-    modelling: Modelling,
-    problems: list[str],
-) -> dict[str, Any]:
-    stages = modelling_report(modelling)
-    stages["cad"]["scene"] = None if scene is None else str(scene)
-    stages["gng"] = {"seconds": modelling.seconds["gng"]}
-    models = stages.pop("models")
-    notes = stages.pop("notes")
-    return {
-        "format_version": REPORT_FORMAT_VERSION,
-        "software": f"stripescan {__version__}",
-        "session": {
-            "path": str(reader.path),
-            "fingerprint": fingerprint,
-            "rig": reader.rig_name,
-            "status": reader.status,
-            "complete": reader.complete,
-            "frames": len(reader),
-            "sweeps": len(reader.sweeps()),
-        },
-        "config": config.as_dict(),
-        "stages": {
-            "triangulation": {
-                "frames": triangulation.frames,
-                "points": len(triangulation.points),
-                "confirmed": triangulation.confirmed,
-                "seen_by_one_camera": triangulation.seen_once,
-                "rejected": dict(sorted(triangulation.rejected.items())),
-                "skipped_frames": [
-                    {"seq": gap.seq, "file": gap.file, "reason": gap.reason}
-                    for gap in triangulation.gaps
-                ],
-                "seconds": triangulation.seconds,
-            },
-            "voxels": {
-                "voxel_mm": config.triangulation.lattice.voxel_mm,
-                "min_hits": config.voxels.min_hits,
-                "occupied": len(voxels),
-            },
-            **stages,
-        },
-        "models": models,
-        "notes": notes,
-        "problems": problems,
-    }
+    write_points_ply(folder / "obstacles.ply", voxels.centroid_mm[obstacle], fields)
+    return {"obstacles": "obstacles.ply"}
 
 
 def _triangulation_line(triangulation: Triangulation, voxels: Voxels) -> str:
@@ -350,55 +186,3 @@ def _modelling_line(modelling: Modelling, scene: Path | None) -> str:
         f"modelling: {cad} removed {len(modelling.obstacle) - kept} voxels, kept {kept} "
         f"obstacle voxels; models {', '.join(parts) or 'none'}, {seconds:.1f} s"
     )
-
-
-def _markdown(report: dict[str, Any], modelling: Modelling) -> str:
-    session, stages = report["session"], report["stages"]
-    tri, cad = stages["triangulation"], stages["cad"]
-    lines = [
-        f"# Replay of {session['path']}",
-        "",
-        f"Rig {session['rig']}, {session['frames']} frames in {session['sweeps']} sweeps "
-        f"(status {session['status']}); {report['software']}.",
-        "",
-        "| stage | result | time |",
-        "| --- | --- | ---: |",
-        f"| triangulation | {tri['frames']} frames → {tri['points']} points "
-        f"({len(tri['skipped_frames'])} frames skipped) | {tri['seconds']:.2f} s |",
-        f"| voxels | {stages['voxels']['occupied']} voxels of "
-        f"{stages['voxels']['voxel_mm']:g} mm (≥ {stages['voxels']['min_hits']} hits) | |",
-        f"| CAD subtraction | {cad['kept']} obstacle voxels kept, {cad['removed']} removed "
-        f"(threshold {cad['threshold_mm']:g} mm) | {cad['seconds']:.2f} s |",
-        f"| density | {stages['density']['points']} points | "
-        f"{stages['density']['seconds']:.2f} s |",
-        f"| GNG models | {len(report['models'])} node counts | {stages['gng']['seconds']:.2f} s |",
-        "",
-        "## Modelling error (mm, mean ± standard deviation)",
-        "",
-        error_table(modelling),
-    ]
-    made = [m for m in report["models"] if "obstacles" in m]
-    if made:
-        largest = made[-1]
-        lines += [
-            f"## Obstacles at {largest['n_nodes']} nodes",
-            "",
-            "| cluster | points | centroid (mm) | extent along its axes (mm) |",
-            "| ---: | ---: | --- | --- |",
-        ]
-        for obstacle in largest["obstacles"]:
-            centroid = ", ".join(f"{v:.0f}" for v in obstacle["centroid_mm"])
-            extent = " × ".join(f"{v:.0f}" for v in obstacle["extent_mm"])
-            lines.append(
-                f"| {obstacle['cluster']} | {obstacle['n_points']} | {centroid} | {extent} |"
-            )
-        lines.append("")
-    if not made:
-        lines += ["**No obstacles**: the CAD explains the measured voxels (see the notes).", ""]
-    lines += ["## Pictures", ""]
-    lines += [f"![{name}]({name}) ({renderer})" for name, renderer in report["pictures"].items()]
-    lines.append("")
-    for title, key in (("Notes", "notes"), ("Problems", "problems")):
-        if report[key]:
-            lines += [f"## {title}", "", *[f"- {item}" for item in report[key]], ""]
-    return "\n".join(lines)

@@ -23,9 +23,13 @@ from stripescan.config.replay_config import TriangulationSettings
 from stripescan.drivers.session import FrameRecord, SessionReader
 from stripescan.drivers.session.session_format import AMBIENT_LASER, SessionFormatError
 from stripescan.triangulation.consistency import CONTRADICTED, cross_check
+from stripescan.triangulation.ply import write_points_ply, write_voxels_ply
 from stripescan.triangulation.stripes import REJECT_NAMES, extract_stripe
-from stripescan.triangulation.voxels import VoxelGrid
+from stripescan.triangulation.voxels import VoxelGrid, Voxels
 from stripescan.utils.transforms import transform_points
+
+POINTS_PLY = "points.ply"
+VOXELS_PLY = "voxels.ply"
 
 
 @dataclass(frozen=True, eq=False)
@@ -243,3 +247,41 @@ def _read_image(
     except SessionFormatError as error:
         gaps.append(FrameGap(frame.seq, frame.file, str(error)))
         return None
+
+
+def write_clouds(folder: Path, triangulation: Triangulation, voxels: Voxels) -> dict[str, str]:
+    """``points.ply`` (camera, laser and sweep per point) and ``voxels.ply`` (hits, i, j, k per
+    voxel, at its centroid) into ``folder``, each when it has a point to hold (Open3D writes no
+    empty cloud); returns what was written, "points" and "voxels" -> file name."""
+    files = {}
+    points = triangulation.points
+    if len(points):
+        fields = {"camera": points.camera, "laser": points.laser, "sweep": points.sweep}
+        write_points_ply(folder / POINTS_PLY, points.points_mm, fields)
+        files["points"] = POINTS_PLY
+    if len(voxels):
+        write_voxels_ply(folder / VOXELS_PLY, voxels)
+        files["voxels"] = VOXELS_PLY
+    return files
+
+
+def triangulate_into(
+    session: str | Path,
+    out: str | Path,
+    settings: TriangulationSettings,
+    *,
+    min_hits: int = 1,
+    force: bool = False,
+    progress: Callable[[int, int], None] | None = None,
+) -> tuple[Triangulation, Voxels, dict[str, str]]:
+    """Triangulate ``session`` and write its clouds into the folder ``out`` (created when
+    missing; see :func:`write_clouds`), the voxels those of ``min_hits`` hits or more. Existing
+    clouds there are refused (FileExistsError, before any work) unless ``force``."""
+    out = Path(out)
+    existing = [str(out / name) for name in (POINTS_PLY, VOXELS_PLY) if (out / name).exists()]
+    if existing and not force:
+        raise FileExistsError(f"{', '.join(existing)} exist (give --force to replace)")
+    triangulation = triangulate_session(session, settings, progress=progress)
+    voxels = triangulation.grid.voxels(min_hits=min_hits)
+    out.mkdir(parents=True, exist_ok=True)
+    return triangulation, voxels, write_clouds(out, triangulation, voxels)

@@ -1,0 +1,38 @@
+"""``stripescan info``: summarise a recorded session."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+
+def add_parser(commands: argparse._SubParsersAction) -> None:
+    parser = commands.add_parser(
+        "info",
+        help="summarise a recorded session",
+        description="Print a recorded session's rig, cameras, lasers, frame counts and status; "
+        "exit 1 if it was cut off before it completed.",
+    )
+    parser.add_argument("session", type=Path, metavar="SESSION", help="the session folder")
+    parser.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from stripescan.drivers.session import SessionReader
+
+    session = SessionReader(args.session)
+    sweeps = session.sweeps()
+    print(
+        f"{session.path}: rig {session.rig_name!r}, status {session.status}, "
+        f"{len(session)} frames in {len(sweeps)} sweeps"
+    )
+    for spec in session.cameras:
+        count = sum(f.camera == spec.id for f in session.frames)
+        print(
+            f"  {spec.id}: {spec.width}x{spec.height} {spec.pixel_format}, "
+            f"exposure {spec.exposure_us:g} us, {count} frames"
+        )
+    print(f"  lasers: {', '.join(str(k) for k in session.lasers)}")
+    for warning in session.warnings:
+        print(f"  warning: {warning}")
+    return 0 if session.complete else 1

@@ -1,0 +1,84 @@
+"""The options the commands that model share (replay, model, demo): the CAD, the node counts,
+the replay configuration, and replaying one session in this process."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from dataclasses import replace
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from stripescan.config.replay_config import ReplayConfig
+
+
+def add_modelling_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--cad", type=Path, metavar="SCENE.yaml", help="the known structure (role: cad shapes)"
+    )
+    parser.add_argument(
+        "--nodes",
+        type=node_counts,
+        metavar="N,N,...",
+        help="GNG node counts (default: the configuration's, 250)",
+    )
+    parser.add_argument("--quiet", action="store_true", help="no progress or summary")
+
+
+def node_counts(text: str) -> tuple[int, ...]:
+    """``--nodes``: comma-separated node counts of at least 2."""
+    try:
+        counts = tuple(int(part) for part in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected node counts like 50,100,250, got {text!r}"
+        ) from None
+    if min(counts) < 2:
+        raise argparse.ArgumentTypeError(f"node counts must be at least 2, got {text!r}")
+    return counts
+
+
+def replay_config(args: argparse.Namespace) -> ReplayConfig:
+    """The replay configuration of ``--config``, with ``--nodes`` over its node counts."""
+    from stripescan.config.replay_config import ReplayConfig, load_replay_config
+
+    config = ReplayConfig() if args.config is None else load_replay_config(args.config)
+    if args.nodes is not None:
+        config = replace(config, model=replace(config.model, nodes=args.nodes))
+    return config
+
+
+def replay_one(
+    session: Path,
+    out: Path,
+    config: ReplayConfig,
+    args: argparse.Namespace,
+    *,
+    cad_scene: Path | None = None,
+) -> int:
+    """Replay one session in this process with progress bars and a summary; the exit status
+    (3 when the replay finished with problems)."""
+    from stripescan.cli.progress import ProgressBar
+    from stripescan.workflows.replay import replay
+
+    result = replay(
+        session,
+        out,
+        config,
+        cad_scene=cad_scene,
+        progress=lambda label: ProgressBar(label, quiet=args.quiet),
+        log=(lambda line: None) if args.quiet else print,
+    )
+    if getattr(args, "verbose", False):
+        for cause, count in result.report["stages"]["triangulation"]["rejected"].items():
+            print(f"  rejected, {cause}: {count}")
+        for note in result.report["notes"]:
+            print(f"  note: {note}")
+    for problem in result.problems:
+        print(f"stripescan {args.command}: problem: {problem}", file=sys.stderr)
+    if not args.quiet:
+        print(f"report: {result.out / 'report.md'} (and report.yaml)")
+    if result.report["pictures"] and not args.quiet:
+        print(f"pictures: {', '.join(str(result.out / n) for n in result.report['pictures'])}")
+    return 3 if result.problems else 0

@@ -1,0 +1,70 @@
+"""``stripescan triangulate``: a session's stripe images to world points and voxels."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from stripescan.triangulation.stripes import METHODS, StripeSettings
+
+
+def add_parser(commands: argparse._SubParsersAction) -> None:
+    parser = commands.add_parser(
+        "triangulate",
+        help="turn a session's stripe images into world points and voxels",
+        description="Extract the stripe of every laser frame against its sweep's ambient "
+        "frame, triangulate it on the calibrated laser plane, cross-check the two cameras, "
+        "carry the points into the world frame and voxelise them; write points.ply (with "
+        "camera, laser and sweep per point) and voxels.ply (hits per voxel) into DIR.",
+    )
+    parser.add_argument("session", type=Path, metavar="SESSION", help="the session folder")
+    parser.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
+    parser.add_argument(
+        "--method",
+        choices=METHODS,
+        default=StripeSettings.method,
+        help=f"stripe centre method (default {StripeSettings.method})",
+    )
+    parser.add_argument("--voxel-mm", type=float, default=10.0, help="voxel size, mm (default 10)")
+    parser.add_argument(
+        "--min-hits", type=int, default=1, help="points a voxel needs to count (default 1)"
+    )
+    parser.add_argument(
+        "--no-cross-check", action="store_true", help="keep points the cameras disagree on"
+    )
+    parser.add_argument("--force", action="store_true", help="replace existing PLY files")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar on stderr")
+    parser.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from stripescan.cli.progress import ProgressBar
+    from stripescan.config.replay_config import TriangulationSettings
+    from stripescan.triangulation.voxels import Lattice
+    from stripescan.workflows.session_triangulation import triangulate_into
+
+    settings = TriangulationSettings(
+        stripes=StripeSettings(method=args.method),
+        cross_check=not args.no_cross_check,
+        lattice=Lattice(voxel_mm=args.voxel_mm),
+    )
+    result, voxels, files = triangulate_into(
+        args.session,
+        args.out,
+        settings,
+        min_hits=args.min_hits,
+        force=args.force,
+        progress=ProgressBar("sweeps", quiet=args.quiet),
+    )
+    print(
+        f"{args.session}: {result.frames} frames -> {len(result.points)} points, "
+        f"{len(voxels)} voxels of {settings.lattice.voxel_mm:g} mm with >= {args.min_hits} "
+        f"hits, in {result.seconds:.1f} s"
+    )
+    for cause, count in sorted(result.rejected.items()):
+        print(f"  rejected, {cause}: {count}")
+    for gap in result.gaps:
+        print(f"  skipped frame {gap.seq} ({gap.file}): {gap.reason}")
+    written = " and ".join(str(args.out / name) for name in files.values()) or "nothing: no points"
+    print(f"  wrote {written}")
+    return 0

@@ -1,0 +1,257 @@
+"""Drawing a report's 3D scene into a 1024 × 768 PNG picture, by Open3D or by matplotlib.
+
+The 3D pictures are drawn by Open3D in a subprocess (:mod:`stripescan.report.render_worker`):
+its legacy visualizer in a hidden window, which without a display renders through EGL (on
+Mesa's llvmpipe on a machine with no GPU). A process of its own, because a graphics driver that
+is missing or broken can abort, crash or hang the process it runs in; when the worker fails,
+dies or outlasts :data:`WORKER_TIMEOUT_S` the picture is drawn by matplotlib's mplot3d here
+instead. Both draw one :class:`~stripescan.report.view_scene.ViewScene`. :func:`draw_scene`
+returns the renderer that made the picture, ``"open3d"`` or ``"matplotlib"``, so that a report
+can say so.
+
+Which renderer: the ``renderer`` argument, ``"auto"`` (the default), ``"open3d"`` or
+``"matplotlib"``; ``"auto"`` defers to the environment variable :data:`RENDERER_ENV` (the same
+three words) and, when that is unset or ``auto`` too, tries Open3D and falls back. Once Open3D
+has failed — an error, a crash or a timeout — ``"auto"`` stops trying it for the rest of the
+process (see :func:`open3d_unavailable_reason`), so a report of many pictures pays for the
+failure once, at most :data:`WORKER_TIMEOUT_S`;
+``"open3d"`` always tries and raises :class:`RenderError` on failure.
+
+matplotlib draws through its Agg canvas directly, never pyplot, so importing this module
+changes no backend. A picture is written whole or not at all (``utils.atomic_files``), so a
+crash never leaves half a picture under the final name.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from matplotlib.patches import Patch
+from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection
+
+import stripescan
+from stripescan.report.view_scene import (
+    AZIM_DEG,
+    ELEV_DEG,
+    LINE_WIDTH_PX,
+    POINT_SIZE_PX,
+    ViewScene,
+)
+from stripescan.utils.atomic_files import atomic_file
+
+RendererName = Literal["open3d", "matplotlib"]
+RendererChoice = Literal["auto", "open3d", "matplotlib"]
+
+RENDERER_ENV = "STRIPESCAN_RENDERER"
+"""Environment variable that ``renderer="auto"`` defers to: auto, open3d or matplotlib."""
+WORKER_TIMEOUT_S = 10.0
+"""How long (s) the Open3D worker may take over a picture before it is killed and the picture
+drawn by matplotlib. A picture takes 1.5 s (most of it starting Python and Open3D), 4 s at
+worst with both cores of a 2-core machine busy, so this leaves room for a cold disk cache;
+one attempt only, since a worker this slow means a machine too busy for a second one to do
+better, and ``"auto"`` then tries Open3D no more, so a report loses at most this much."""
+
+_log = logging.getLogger(__name__)
+
+_CHOICES = ("auto", "open3d", "matplotlib")
+WIDTH_PX, HEIGHT_PX, DPI = 1024, 768, 100
+# Where the 3D view goes in the picture (px from the lower-left corner: left, bottom, width,
+# height): the title above it, the legend to its right, the caption below.
+_VIEW_BOX_PX = (16, 40, 784, 660)
+
+_open3d_failure: str | None = None
+
+
+class RenderError(RuntimeError):
+    """Open3D could not make a picture: its worker failed, died or timed out."""
+
+
+def open3d_unavailable_reason() -> str | None:
+    """Why Open3D failed in this process, or None when it has not (yet) failed."""
+    return _open3d_failure
+
+
+def draw_scene(path: str | Path, scene: ViewScene, renderer: str) -> RendererName:
+    """Draw ``scene`` into PNG ``path`` with the renderer chosen; return the one that drew it."""
+    global _open3d_failure
+    choice = _choice(renderer)
+    image = None
+    empty = len(scene.vertices_mm()) == 0
+    if not empty and (choice == "open3d" or (choice == "auto" and _open3d_failure is None)):
+        try:
+            image = _render_open3d(scene)
+        except RenderError as err:
+            _open3d_failure = str(err)
+            if choice == "open3d":
+                raise
+            # "auto" tries Open3D no more after this, so this is said once per process.
+            _log.warning("Open3D cannot render here (%s); drawing with matplotlib", err)
+    used: RendererName = "matplotlib" if image is None else "open3d"
+    fig = new_figure(scene.title)
+    left, bottom, width, height = _VIEW_BOX_PX
+    box = (left / WIDTH_PX, bottom / HEIGHT_PX, width / WIDTH_PX, height / HEIGHT_PX)
+    if empty:
+        fig.text(box[0] + box[2] / 2, box[1] + box[3] / 2, scene.note, ha="center", fontsize=20)
+    else:
+        if image is None:
+            _draw_mplot3d(fig, box, scene)
+        else:
+            fig.figimage(image, xo=left, yo=bottom, origin="upper")
+        low, high = scene.bounds_mm()
+        extent = ", ".join(
+            f"{axis} {lo:.0f}…{hi:.0f}" for axis, lo, hi in zip("xyz", low, high, strict=True)
+        )
+        fig.text(
+            0.5,
+            0.015,
+            f"world frame, mm: {extent}; orthographic view from azimuth {AZIM_DEG:g}°, "
+            f"elevation {ELEV_DEG:g}°; drawn by {used}",
+            ha="center",
+            fontsize=9,
+            color="#505050",
+        )
+        if scene.note:
+            fig.text(0.5, 0.905, scene.note, ha="center", fontsize=11, color="#a00000")
+    handles = [Patch(facecolor=colour, label=label) for colour, label in scene.legend]
+    if handles:
+        fig.legend(handles=handles, loc="center right", frameon=False)
+    save_figure(fig, path)
+    return used
+
+
+def _choice(renderer: str) -> str:
+    """The renderer to use: ``renderer``, or for ``"auto"`` the environment's choice."""
+    if renderer not in _CHOICES:
+        raise ValueError(f"renderer must be one of {_CHOICES}, got {renderer!r}")
+    if renderer != "auto":
+        return renderer
+    chosen = os.environ.get(RENDERER_ENV, "").strip().lower() or "auto"
+    if chosen not in _CHOICES:
+        raise ValueError(f"{RENDERER_ENV} must be one of {_CHOICES}, got {chosen!r}")
+    return chosen
+
+
+def _render_open3d(scene: ViewScene) -> np.ndarray:
+    """The (H, W, 3) uint8 Open3D picture of ``scene`` for the view box, made in a worker
+    process; raises :class:`RenderError` when the worker fails, dies or times out."""
+    size = (_VIEW_BOX_PX[2], _VIEW_BOX_PX[3])
+    with tempfile.TemporaryDirectory(prefix="stripescan-render-") as folder:
+        scene_file = Path(folder) / "scene.npz"
+        image_file = Path(folder) / "image.npy"
+        np.savez(scene_file, **scene.worker_arrays(size))
+        done = _run_worker(
+            [
+                sys.executable,
+                "-m",
+                "stripescan.report.render_worker",
+                str(scene_file),
+                str(image_file),
+            ],
+            folder,
+        )
+        said = next((line for line in reversed(done.stderr.splitlines()) if line.strip()), "")
+        if done.returncode < 0:
+            try:
+                how = f"killed by {signal.Signals(-done.returncode).name}"
+            except ValueError:
+                how = f"killed by signal {-done.returncode}"
+            raise RenderError(f"render worker {how}: {said}".rstrip(": "))
+        if done.returncode > 0:
+            raise RenderError(f"render worker exited with status {done.returncode}: {said}")
+        try:
+            image = np.load(image_file, allow_pickle=False)
+        except (OSError, ValueError) as err:
+            raise RenderError(f"render worker wrote no readable image: {err}") from err
+    if image.dtype != np.uint8 or image.shape != (size[1], size[0], 3):
+        raise RenderError(f"render worker wrote a {image.dtype} {image.shape} image")
+    return image
+
+
+def _run_worker(command: list[str], folder: str) -> subprocess.CompletedProcess[str]:
+    """Run the worker ``command`` in ``folder`` to its end; raises :class:`RenderError` when it
+    takes longer than :data:`WORKER_TIMEOUT_S` (it is killed then)."""
+    # The worker imports this very copy of the package, so that both agree on the scene file,
+    # and runs in the scratch folder, so that the core file of a crash goes with it.
+    env = dict(os.environ)
+    package_root = str(Path(stripescan.__file__).resolve().parents[1])
+    env["PYTHONPATH"] = os.pathsep.join(filter(None, [package_root, env.get("PYTHONPATH")]))
+    try:
+        return subprocess.run(
+            command,
+            cwd=folder,
+            env=env,
+            stdin=subprocess.DEVNULL,
+            capture_output=True,
+            text=True,
+            errors="replace",
+            timeout=WORKER_TIMEOUT_S,
+            check=False,
+        )
+    except subprocess.TimeoutExpired as err:
+        raise RenderError(f"render worker timed out after {WORKER_TIMEOUT_S:g} s") from err
+
+
+def _draw_mplot3d(fig: Figure, box: tuple[float, float, float, float], scene: ViewScene) -> None:
+    """Draw ``scene`` with mplot3d into the figure's ``box`` (fractions: left, bottom, w, h)."""
+    left, bottom, width, height = box
+    # A little narrower than the box, so that the z axis's label clears the legend.
+    ax = fig.add_axes((left, bottom, 0.94 * width, height), projection="3d", computed_zorder=False)
+    ax.set_proj_type("ortho")
+    ax.view_init(elev=ELEV_DEG, azim=AZIM_DEG)
+    # One collection for all faces, which mplot3d depth-sorts among themselves; lines and dots
+    # go on top, as the edges and nodes of a model are meant to be seen.
+    polygons = [*scene.quads_mm, *scene.triangles_mm]
+    if polygons:
+        colours = np.concatenate([scene.quad_rgb, scene.triangle_rgb])
+        # Edges in the face colour close the hairline gaps antialiasing leaves between faces.
+        faces = Poly3DCollection(polygons, facecolors=colours, edgecolors=colours, linewidths=0.3)
+        faces.set_zorder(1)
+        ax.add_collection3d(faces)
+    points_per_px = 72.0 / DPI
+    if len(scene.segments_mm):
+        lines = Line3DCollection(
+            scene.segments_mm, colors=scene.segment_rgb, linewidths=LINE_WIDTH_PX * points_per_px
+        )
+        lines.set_zorder(2)
+        ax.add_collection3d(lines)
+    if len(scene.points_mm):
+        ax.scatter(
+            *scene.points_mm.T,
+            c=scene.point_rgb,
+            s=(POINT_SIZE_PX * points_per_px) ** 2,
+            depthshade=False,
+            edgecolors="none",
+            zorder=3,
+        )
+    low, high = scene.bounds_mm()
+    ax.set_xlim(low[0], high[0])
+    ax.set_ylim(low[1], high[1])
+    ax.set_zlim(low[2], high[2])
+    ax.set_box_aspect(tuple(high - low))
+    ax.set_xlabel("x (mm)")
+    ax.set_ylabel("y (mm)")
+    ax.set_zlabel("z (mm)")
+
+
+def new_figure(title: str) -> Figure:
+    """A blank 1024 × 768 px figure on an Agg canvas, titled."""
+    fig = Figure(figsize=(WIDTH_PX / DPI, HEIGHT_PX / DPI), dpi=DPI, facecolor="white")
+    FigureCanvasAgg(fig)
+    fig.suptitle(title, fontsize=14, y=0.975)
+    return fig
+
+
+def save_figure(fig: Figure, path: str | Path) -> None:
+    """Write ``fig`` as PNG ``path``, whole or not at all."""
+    with atomic_file(path) as file:
+        fig.savefig(file, format="png", dpi=DPI)

@@ -1,0 +1,111 @@
+"""The pictures of a replay's report, drawn from its results: ``voxels.png`` (the paper's
+Fig. 11), ``obstacles.png`` (Fig. 12), ``model-N.png`` (Fig. 13), ``stripe.png`` and
+``errors.png`` beside the paper's Table 1."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from stripescan.drivers.session.session_format import AMBIENT_LASER
+from stripescan.report import pictures
+from stripescan.triangulation.stripes import extract_stripe
+
+if TYPE_CHECKING:
+    from stripescan.calibration.rig_calibration import RigCalibration
+    from stripescan.config.replay_config import ReplayConfig
+    from stripescan.drivers.session import SessionReader
+    from stripescan.modeling.cad import CadModel
+    from stripescan.triangulation.voxels import Voxels
+    from stripescan.workflows.obstacle_models import Modelling
+
+
+def draw_replay_pictures(
+    folder: Path,
+    reader: SessionReader,
+    rig: RigCalibration,
+    config: ReplayConfig,
+    voxels: Voxels,
+    modelling: Modelling,
+    cad: CadModel | None,
+    progress: Callable[[int, int], None] | None,
+) -> dict[str, str]:
+    """Every picture of the report; returns file name → the renderer that drew it."""
+    renderer = config.pictures.renderer
+    if renderer == "none":
+        return {}
+    voxel_mm = config.triangulation.lattice.voxel_mm
+    cad_geometry = np.zeros((0, 3)) if cad is None else (cad.vertices_mm, cad.triangles)
+    made = [run for run in modelling.runs if run.model is not None]
+    jobs: dict[str, Callable[[Path], str]] = {
+        "voxels.png": lambda path: pictures.voxels_figure(
+            path, voxels.centres_mm, cad_geometry, voxel_mm, renderer=renderer
+        ),
+        "obstacles.png": lambda path: pictures.obstacles_figure(
+            path,
+            voxels.centres_mm[modelling.obstacle],
+            modelling.obstacle_clusters(),
+            voxel_mm=voxel_mm,
+            renderer=renderer,
+        ),
+    }
+    for run in made:
+        model = run.model
+        jobs[f"model-{run.n_nodes}.png"] = lambda path, m=model: pictures.model_figure(
+            path, m.nodes_mm, m.edges, m.triangles, m.cluster, renderer=renderer
+        )
+    example = _example_stripe(reader, rig, config)
+    if example is not None:
+        jobs["stripe.png"] = lambda path: pictures.stripe_figure(path, *example)
+    if made:
+        measures = {
+            "paper's measure": "paper",
+            "point to mesh": "strict",
+            "quantisation": "quantisation",
+        }
+        errors = {
+            label: (
+                [getattr(run.model.error, f"{key}_mean_mm") for run in made],
+                [getattr(run.model.error, f"{key}_std_mm") for run in made],
+            )
+            for label, key in measures.items()
+        }
+        nodes = [run.n_nodes for run in made]  # as asked, like the paper's table
+        jobs["errors.png"] = lambda path: pictures.error_figure(path, nodes, errors)
+    shown = {}
+    for done, (name, draw) in enumerate(jobs.items(), start=1):
+        shown[name] = draw(folder / name)
+        if progress is not None:
+            progress(done, len(jobs))
+    return shown
+
+
+def _example_stripe(
+    reader: SessionReader, rig: RigCalibration, config: ReplayConfig
+) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """The laser frame of the first camera in the middle sweep, its centres and the lines
+    rejected (at their peak pixel), or None when no such frame can be read."""
+    sweeps = list(reader.sweeps().values())
+    if not sweeps:
+        return None
+    frames = sweeps[len(sweeps) // 2]
+    camera = reader.cameras[0].id
+    laser = [f for f in frames if f.camera == camera and f.laser != AMBIENT_LASER]
+    ambient = [f for f in frames if f.camera == camera and f.laser == AMBIENT_LASER]
+    if not laser:
+        return None
+    try:
+        image = reader.read_image(laser[0])
+        background = reader.read_image(ambient[0]) if ambient else None
+    except ValueError:
+        return None
+    stripe = extract_stripe(
+        image,
+        background,
+        orientation=rig.stripe_orientation,
+        settings=config.triangulation.stripes,
+    )
+    return image, stripe.pixels(), np.zeros((0, 2))
