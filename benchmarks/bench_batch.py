@@ -27,7 +27,7 @@ from stripescan.simulator.record import simulate
 from stripescan.workflows import batch_replay as batch
 from stripescan.workflows.session_triangulation import triangulate_session
 from tests.conftest import SESSIONS
-from tests.simulated import short_scene
+from tests.helpers.simulated import short_scene
 
 N_SESSIONS = 4
 REPEATS = 3

@@ -18,13 +18,8 @@ from stripescan.calibration.targets import load_board
 from stripescan.drivers.session import SessionReader
 from stripescan.workflows.calibration_routine import CalibrationData, calibrate
 from tests.conftest import ROOT, SESSIONS, SHARED_DATA
-from tests.test_intrinsics import _left_views
-from tests.test_laser_planes import (
-    FABSCAN_BOARD,
-    fabscan_camera,
-    load_fabscan_views,
-    plane_error,
-)
+from tests.helpers.calibration_views import left_views, plane_error
+from tests.helpers.fabscan import FABSCAN_BOARD, fabscan_camera, load_fabscan_views
 
 SESSION = SESSIONS / "calibration"
 OPENCV_RMS_PX, OPENCV_FX = 0.39259, 535.9157  # OpenCV's published left-camera calibration
@@ -69,7 +64,7 @@ def _real() -> list[Figure]:
     if not (SHARED_DATA / "opencv_stereo").is_dir():
         return []
     left = calibrate_intrinsics(
-        _left_views(), "left", fix_aspect_ratio=True, outlier_factor=math.inf
+        left_views(), "left", fix_aspect_ratio=True, outlier_factor=math.inf
     )
     _, reference = fabscan_camera()
     views = load_fabscan_views()

@@ -21,8 +21,8 @@ from stripescan.drivers.boards.board_dialects import BOARD_DIALECTS
 from stripescan.drivers.emulator.board_emulator import BoardEmulator
 from stripescan.drivers.session import SessionReader, SessionWriter
 from stripescan.workflows.scanning import scan
+from tests.conftest import ROOT
 
-ROOT = Path(__file__).resolve().parents[1]
 FIXTURE = ROOT / "fixtures" / "sessions" / "fig10"
 RIG = ROOT / "fixtures" / "rigs" / "fig10-playback.yaml"
 ROUND_TRIPS = 300

@@ -22,7 +22,7 @@ from stripescan.report.pictures import PAPER_ERROR_MM, PAPER_NODES
 from stripescan.workflows.obstacle_models import load_cad, model_voxels
 from stripescan.workflows.session_triangulation import triangulate_session
 from tests.conftest import SESSIONS
-from tests.pcl_clouds import PCL, VOXEL_MM, milk_voxels, mug_voxels
+from tests.helpers.pcl_clouds import PCL, VOXEL_MM, milk_voxels, mug_voxels
 
 FIG10 = SESSIONS / "fig10"
 UNIFORM = None  # the ablation's name for sampling every point alike

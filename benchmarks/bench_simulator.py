@@ -8,7 +8,6 @@ writer's Huffman-only deflate with zlib's default strategy at level 9, on the sa
 from __future__ import annotations
 
 import time
-from pathlib import Path
 
 import cv2
 import numpy as np
@@ -20,8 +19,9 @@ from stripescan.simulator.record import frame_rng
 from stripescan.simulator.render import Renderer
 from stripescan.simulator.scan_path import scan_path
 from stripescan.simulator.simulated_rig import read_sim_rig
+from tests.conftest import SCENES
 
-SCENE = Path(__file__).resolve().parents[1] / "fixtures" / "scenes" / "fig10.yaml"
+SCENE = SCENES / "fig10.yaml"
 SWEEPS = 6
 
 

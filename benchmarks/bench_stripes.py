@@ -28,20 +28,17 @@ from benchmarks.figures import Figure
 from stripescan.drivers.session import SessionReader
 from stripescan.triangulation.stripes import METHODS, StripeSettings, extract_stripe
 from tests.conftest import SESSIONS
-from tests.synthetic_stripes import sweep_frames
-from tests.test_stripes import (
+from tests.helpers.fabscan import FABSCAN, FABSCAN_OFF_BOARD, FABSCAN_SETTINGS, fabscan_frames
+from tests.helpers.stripe_scores import (
     AMPLITUDES_DN,
-    FABSCAN,
-    FABSCAN_OFF_BOARD,
-    FABSCAN_SETTINGS,
     NARROW_PX,
     WIDE_PX,
     curve_residual,
-    fabscan_frames,
     fixture_frames,
     fixture_scores,
     sweep_errors,
 )
+from tests.helpers.synthetic_stripes import sweep_frames
 
 SNRS = (100.0, 40.0, 15.0)  # peak signal over noise: low, moderate, high noise
 BASELINE_FRAMES = 24  # the Python loop is slow; a share of the frames gives its time

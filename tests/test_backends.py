@@ -6,7 +6,6 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-import yaml
 
 from stripescan.config.rig_config import load_rig_config
 from stripescan.drivers.backends import Backends
@@ -17,6 +16,7 @@ from stripescan.drivers.cameras.camera_backends import CAMERA_BACKENDS
 from stripescan.drivers.emulator.board_emulator import FIRMWARES
 from stripescan.utils.validation import FieldError
 from tests.conftest import ROOT
+from tests.helpers.yaml_edits import playback_rig_file
 
 RIGS = ROOT / "fixtures" / "rigs"
 
@@ -64,24 +64,12 @@ def test_a_class_of_the_wrong_kind_is_refused():
         wrong.load("board")
 
 
-def _rig_file(tmp_path: Path, edit) -> Path:
-    data = yaml.safe_load((RIGS / "fig10-playback.yaml").read_text())
-    data["calibration"] = str(ROOT / "fixtures/sessions/fig10/calibration/rig.yaml")
-    for camera in data["cameras"]:
-        camera["session"] = str(ROOT / "fixtures/sessions/fig10")
-    data["poses"]["session"] = str(ROOT / "fixtures/sessions/fig10")
-    edit(data)
-    path = tmp_path / "rig.yaml"
-    path.write_text(yaml.safe_dump(data))
-    return path
-
-
 def test_a_rig_file_may_set_any_option_of_the_constructor(tmp_path):
     def edit(data):
         data["board"]["heartbeat_s"] = 0.05
         data["cameras"][1].update(source_camera="cam0", start_frame=2)
 
-    config = load_rig_config(_rig_file(tmp_path, edit))
+    config = load_rig_config(playback_rig_file(tmp_path, edit))
     assert config.board.options["heartbeat_s"] == 0.05
     assert config.cameras[1].options["source_camera"] == "cam0"
     camera = config.cameras[1].camera()
@@ -101,5 +89,5 @@ def test_a_rig_file_may_set_any_option_of_the_constructor(tmp_path):
 )
 def test_an_option_of_the_wrong_kind_names_its_field(tmp_path, edit, field, words):
     with pytest.raises(FieldError) as caught:
-        load_rig_config(_rig_file(tmp_path, edit))
+        load_rig_config(playback_rig_file(tmp_path, edit))
     assert caught.value.field == field and words in str(caught.value)

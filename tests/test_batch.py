@@ -20,8 +20,8 @@ from stripescan.workflows import batch_replay as batch
 from stripescan.workflows.replay import replay
 from stripescan.workflows.session_triangulation import triangulate_session
 from tests.conftest import SESSIONS
-from tests.simulated import short_scene
-from tests.test_replay import _without_times
+from tests.helpers.reports import without_times
+from tests.helpers.simulated import short_scene
 
 FIG10 = SESSIONS / "fig10"
 NODES = (50, 100)
@@ -48,7 +48,7 @@ def serial(sessions, tmp_path_factory):
     """Each small session's report as a serial replay writes it, times dropped."""
     out = tmp_path_factory.mktemp("serial")
     return {
-        name: _without_times(replay(path, out / name, CONFIG).report)
+        name: without_times(replay(path, out / name, CONFIG).report)
         for name, path in sessions.items()
     }
 
@@ -61,7 +61,7 @@ def client():
 
 
 def _report(folder):
-    return _without_times(yaml.safe_load((folder / "report.yaml").read_text()))
+    return without_times(yaml.safe_load((folder / "report.yaml").read_text()))
 
 
 def test_a_batch_on_the_cluster_gives_each_session_its_serial_report(

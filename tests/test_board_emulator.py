@@ -7,7 +7,6 @@ import re
 import subprocess
 import sys
 import time
-from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -16,21 +15,9 @@ import serial
 from stripescan.drivers.boards import horus_protocol as hp
 from stripescan.drivers.boards import stripescan_protocol as sp
 from stripescan.drivers.emulator.board_emulator import BoardEmulator, LaserEvent, read_event_log
+from tests.conftest import ROOT
 
-ROOT = Path(__file__).resolve().parents[1]
 MARGIN_S = 0.06  # scheduling slack allowed on top of a period the board must keep
-
-
-@pytest.fixture
-def emulator() -> Iterator[BoardEmulator]:
-    with BoardEmulator(watchdog_ms=200) as emu:
-        yield emu
-
-
-@pytest.fixture
-def horus() -> Iterator[BoardEmulator]:
-    with BoardEmulator(dialect="horus", watchdog_ms=200) as emu:
-        yield emu
 
 
 def open_line(emu: BoardEmulator) -> serial.Serial:
@@ -304,18 +291,20 @@ def test_event_log_reader_skips_a_torn_row_and_refuses_other_files(tmp_path: Pat
 # --- horus dialect ---
 
 
-def test_horus_banner_after_ctrl_x(horus: BoardEmulator) -> None:
-    with open_line(horus) as line:
+@pytest.mark.parametrize("dialect", ["horus"])
+def test_horus_banner_after_ctrl_x(emulator: BoardEmulator) -> None:
+    with open_line(emulator) as line:
         line.write(hp.HORUS_RESET)
         assert line.readline() == b"\r\n"
         assert line.readline() == b"Horus 0.2 ['$' for help]\r\n"
         line.timeout = 0.1
         assert line.readline() == b""  # the reset swallowed the "\r\n" that came with it
-    assert horus.commands() == ["\x18"]
+    assert emulator.commands() == ["\x18"]
 
 
-def test_horus_lasers_and_errors(horus: BoardEmulator) -> None:
-    with open_line(horus) as line:
+@pytest.mark.parametrize("dialect", ["horus"])
+def test_horus_lasers_and_errors(emulator: BoardEmulator) -> None:
+    with open_line(emulator) as line:
         exchanges = [
             (b"M71T1\r\n", b"ok\r\n", 1),
             (b"M71T3\r\n", b"ok\r\n", 5),
@@ -329,8 +318,8 @@ def test_horus_lasers_and_errors(horus: BoardEmulator) -> None:
         for sent, expected, mask in exchanges:
             line.write(sent)
             assert line.readline() == expected
-            assert horus.mask == mask
-    assert laser_events(horus) == [
+            assert emulator.mask == mask
+    assert laser_events(emulator) == [
         (0, "start"),
         (1, "command"),
         (5, "command"),
@@ -339,18 +328,19 @@ def test_horus_lasers_and_errors(horus: BoardEmulator) -> None:
     ]
 
 
-def test_horus_watchdog_is_fed_by_any_line(horus: BoardEmulator) -> None:
-    with open_line(horus) as line:
+@pytest.mark.parametrize("dialect", ["horus"])
+def test_horus_watchdog_is_fed_by_any_line(emulator: BoardEmulator) -> None:
+    with open_line(emulator) as line:
         line.write(b"M71T2\r\n")
         line.readline()
         for _ in range(8):  # 0.4 s, twice the watchdog period
             time.sleep(0.05)
             line.write(b"$\r\n")  # even a line the board does not understand
             line.readline()
-        assert horus.mask == 2
+        assert emulator.mask == 2
         fed = time.monotonic()
         time.sleep(0.2 + 2 * MARGIN_S)
-    off = horus.events()[-1]
+    off = emulator.events()[-1]
     assert (off.mask, off.reason) == (0, "watchdog")
     assert fed + 0.2 - 0.05 <= off.t_s <= fed + 0.2 + MARGIN_S
 

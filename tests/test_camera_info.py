@@ -14,6 +14,7 @@ from hypothesis import strategies as st
 from stripescan.calibration.camera import DISTORTION_MODELS, CameraModel
 from stripescan.calibration.camera_info import read_camera_info, write_camera_info
 from stripescan.utils.validation import FieldError
+from tests.helpers.yaml_edits import delete_field, set_field
 
 # Numbers whose YAML spelling is easy to get wrong: exponents ("1e-05" is a string to PyYAML),
 # values repr prints in 17 digits, a negative zero.
@@ -148,17 +149,6 @@ def test_keys_that_ros_does_not_write_are_ignored(tmp_path):
     assert read_camera_info(path).name == "narrow_stereo"
 
 
-def _set(document: dict, field: str, value) -> None:
-    """Set a dotted field ("camera_matrix.data") of a loaded document; None deletes it."""
-    *parents, last = field.split(".")
-    for key in parents:
-        document = document[key]
-    if value is None:
-        del document[last]
-    else:
-        document[last] = value
-
-
 K_DATA = [500.0, 0.0, 320.0, 0.0, 500.0, 240.0, 0.0, 0.0, 1.0]
 
 
@@ -193,7 +183,7 @@ def test_bad_fields_name_the_file_and_the_field(tmp_path, field, value, field_in
     path = tmp_path / "cam0.yaml"
     write_camera_info(CameraModel("cam0", 640, 480, np.reshape(K_DATA, (3, 3)), [0.0] * 5), path)
     document = yaml.safe_load(path.read_text())
-    _set(document, field, value)
+    (delete_field(field) if value is None else set_field(field, value))(document)
     path.write_text(yaml.safe_dump(document, default_flow_style=None))
     with pytest.raises(FieldError) as caught:
         read_camera_info(path)

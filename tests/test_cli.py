@@ -8,7 +8,7 @@ import sys
 import pytest
 
 from stripescan.cli import build_parser, main
-from tests.simulated import short_scene
+from tests.helpers.simulated import short_scene
 
 
 def subcommands() -> list[str]:

@@ -11,7 +11,7 @@ from scipy.spatial.transform import Rotation
 
 from stripescan.calibration.handeye import METHODS, calibrate_handeye, target_spread
 from stripescan.utils.transforms import invert, is_rigid, pose_to_matrix
-from tests.test_laser_planes import calibration_session
+from tests.helpers.calibration_views import calibration_session
 
 
 def transform_error(T: np.ndarray, truth: np.ndarray) -> tuple[float, float]:

@@ -12,8 +12,9 @@ from stripescan.calibration.camera import CameraModel
 from stripescan.calibration.camera_info import read_camera_info
 from stripescan.calibration.intrinsics import calibrate_intrinsics, coverage
 from stripescan.calibration.targets import Board, Detection, ViewSet, detect_views, load_board
-from stripescan.workflows.calibration_routine import images_from_folder, images_from_session
+from stripescan.workflows.calibration_routine import images_from_session
 from tests.conftest import ROOT, SESSIONS, SHARED_DATA
+from tests.helpers.calibration_views import left_views
 
 OPENCV_STEREO = SHARED_DATA / "opencv_stereo"
 CALIBRATION_SESSION = SESSIONS / "calibration"
@@ -24,17 +25,10 @@ needs_shared_data = pytest.mark.skipif(
 )
 
 
-def _left_views() -> ViewSet:
-    board = load_board(BOARDS / "opencv-chessboard.yaml")
-    images = [(n, im) for n, im in images_from_folder(OPENCV_STEREO) if n.startswith("left")]
-    # OpenCV's sample detects with findChessboardCorners + cornerSubPix; see calibration.targets.
-    return detect_views(board, images, chessboard_method="subpix")
-
-
 @needs_shared_data
 def test_reproduces_opencv_published_left_calibration() -> None:
     result = calibrate_intrinsics(
-        _left_views(), "left", fix_aspect_ratio=True, outlier_factor=math.inf
+        left_views(), "left", fix_aspect_ratio=True, outlier_factor=math.inf
     )
     K = result.camera.K
     assert len(result.per_view_px) == 13
@@ -53,7 +47,7 @@ def test_reproduces_opencv_published_left_calibration() -> None:
 
 @needs_shared_data
 def test_outlier_view_is_dropped_and_named() -> None:
-    views = _left_views()
+    views = left_views()
     result = calibrate_intrinsics(views, "left", fix_aspect_ratio=True)
     assert result.dropped == ("left02.jpg",)
     assert "left02.jpg" not in result.per_view_px

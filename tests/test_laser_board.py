@@ -9,7 +9,7 @@ import sys
 import threading
 import time
 import tty
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -27,11 +27,11 @@ from stripescan.drivers.boards.laser_board import (
 )
 from stripescan.drivers.boards.serial_board import SerialLaserBoard
 from stripescan.drivers.emulator.board_emulator import BoardEmulator
+from tests.conftest import EMULATOR_WATCHDOG_MS, ROOT
 
-ROOT = Path(__file__).resolve().parents[1]
 MARGIN_S = 0.06  # scheduling slack on top of a period the board must keep
 TIMEOUT_S = 0.1
-WATCHDOG_MS = 200
+WATCHDOG_MS = EMULATOR_WATCHDOG_MS  # the emulator fixture's
 # For tests that count commands or inject faults: heartbeats (every 2.5 s) stay out of the way.
 QUIET_WATCHDOG_MS = 10_000
 DIALECTS = tuple(BOARD_DIALECTS)
@@ -44,12 +44,6 @@ def make_board(port: str, dialect: str = "stripescan", **options: object) -> Ser
 @pytest.fixture(params=DIALECTS)
 def dialect(request: pytest.FixtureRequest) -> str:
     return request.param
-
-
-@pytest.fixture
-def emulator(dialect: str) -> Iterator[BoardEmulator]:
-    with BoardEmulator(dialect=dialect, watchdog_ms=WATCHDOG_MS) as emu:
-        yield emu
 
 
 def board_on(emu: BoardEmulator, dialect: str, **kwargs: object) -> SerialLaserBoard:

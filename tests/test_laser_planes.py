@@ -1,15 +1,7 @@
 """Laser-plane calibration: the robust plane fit, stripe points on the board, and whole
-calibrations on the simulated calibration session and on real FabScanPi frames.
-
-The simulated session's helpers (true and detected board poses per view) are shared with
-tests/test_handeye.py.
-"""
+calibrations on the simulated calibration session and on real FabScanPi frames."""
 
 from __future__ import annotations
-
-import json
-import math
-from dataclasses import dataclass
 
 import numpy as np
 import pytest
@@ -18,118 +10,27 @@ from hypothesis import strategies as st
 
 from stripescan.calibration.camera import CameraModel
 from stripescan.calibration.laser_planes import (
-    PlaneView,
     board_extent_mm,
     calibrate_laser_plane,
     fit_plane,
     stripe_points_on_board,
 )
-from stripescan.calibration.rig_calibration import LaserPlane, RigCalibration, load_rig_calibration
-from stripescan.calibration.targets import Board, board_pose, detect
-from stripescan.config.scene import load_scene
-from stripescan.drivers.session import SessionReader
-from stripescan.triangulation.stripes import StripeSettings, extract_stripe
+from stripescan.calibration.rig_calibration import LaserPlane
 from stripescan.utils.transforms import invert, pose_to_matrix
-from tests.conftest import SESSIONS
-from tests.test_stripes import (
-    FABSCAN,
-    FABSCAN_PATTERNS,
-    FABSCAN_SETTINGS,
-    fabscan_image,
-    needs_fabscan,
-    red_laser_difference,
+from tests.helpers.calibration_views import (
+    SIM_BOARD,
+    angle_deg,
+    calibration_session,
+    plane_error,
+    plane_views,
+    stripe_pixels,
 )
-
-CALIBRATION = SESSIONS / "calibration"
-SIM_BOARD = Board("chessboard", (12, 8), 28.0)
-FABSCAN_BOARD = Board("chessboard", (10, 8), 7.0)
-
-
-def angle_deg(u: np.ndarray, v: np.ndarray) -> float:
-    """Angle between two plane normals, whichever way each points (deg)."""
-    return math.degrees(math.acos(min(1.0, abs(float(u @ v)))))
-
-
-def plane_error(fitted: LaserPlane, truth: LaserPlane) -> tuple[float, float]:
-    """(deg, mm): the normals' angle and the offsets' difference, the fitted normal signed
-    like the true one."""
-    sign = 1.0 if fitted.normal @ truth.normal >= 0 else -1.0
-    return angle_deg(fitted.normal, truth.normal), abs(sign * fitted.offset_mm - truth.offset_mm)
-
-
-# --- the simulated calibration session ---------------------------------------------------------
-
-
-@dataclass(frozen=True, eq=False)
-class SimView:
-    """One sweep and camera of the calibration session: the board's detected and true pose in
-    the camera, the flange pose, and the ambient and laser frames (laser id -> image)."""
-
-    name: str
-    camera_index: int
-    T_world_flange: np.ndarray
-    T_cam_board: np.ndarray
-    T_cam_board_true: np.ndarray
-    ambient: np.ndarray
-    lasers: dict[int, np.ndarray]
-
-
-def calibration_session() -> tuple[RigCalibration, list[SimView]]:
-    """The true rig and every (sweep, camera) view in which the board is detected, with the
-    board pose from the ambient frame by ``board_pose`` on the true intrinsics."""
-    session = SessionReader(CALIBRATION)
-    rig = load_rig_calibration(CALIBRATION / "calibration" / "rig.yaml")
-    target = load_scene(CALIBRATION / "truth" / "scene.yaml").target
-    # The simulator's target frame has its origin at the board's centre; the board frame of
-    # calibration.targets at corner 0, the axes alike.
-    columns, rows = SIM_BOARD.inner_corners
-    centre = [(columns - 1) * SIM_BOARD.square_mm / 2, (rows - 1) * SIM_BOARD.square_mm / 2, 0]
-    T_world_board = target.T_world_target @ pose_to_matrix(-np.array(centre), [0, 0, 0, 1])
-    views = []
-    for sweep, frames in session.sweeps().items():
-        for frame in (f for f in frames if f.laser == -1):
-            k = rig.camera(frame.camera)
-            ambient = session.read_image(frame)
-            detection = detect(SIM_BOARD, ambient, f"{sweep}/{frame.camera}")
-            assert detection is not None, detection
-            T_world_cam = frame.T_world_flange @ rig.T_flange_cam(k)
-            views.append(
-                SimView(
-                    name=detection.name,
-                    camera_index=k,
-                    T_world_flange=frame.T_world_flange,
-                    T_cam_board=board_pose(detection, rig.cameras[k]),
-                    T_cam_board_true=invert(T_world_cam) @ T_world_board,
-                    ambient=ambient,
-                    lasers={
-                        f.laser: session.read_image(f)
-                        for f in frames
-                        if f.camera == frame.camera and f.laser >= 0
-                    },
-                )
-            )
-    return rig, views
-
-
-def stripe_pixels(
-    laser: np.ndarray, ambient: np.ndarray | None, settings: StripeSettings | None = None
-) -> np.ndarray:
-    """The centres (N, 2) px of a laser frame's stripe, found as triangulation finds them."""
-    return extract_stripe(laser, ambient, settings=settings or StripeSettings()).pixels()
-
-
-def plane_views(rig: RigCalibration, views: list[SimView], laser: int, *, true_pose: bool) -> list:
-    return [
-        PlaneView(
-            name=f"{view.name}/laser{laser}",
-            camera_index=view.camera_index,
-            camera=rig.cameras[view.camera_index],
-            T_sensor_cam=rig.T_sensor_cam[view.camera_index],
-            T_cam_board=view.T_cam_board_true if true_pose else view.T_cam_board,
-            pixels=stripe_pixels(view.lasers[laser], view.ambient),
-        )
-        for view in views
-    ]
+from tests.helpers.fabscan import (
+    FABSCAN_BOARD,
+    fabscan_camera,
+    load_fabscan_views,
+    needs_fabscan,
+)
 
 
 @pytest.fixture(scope="module")
@@ -276,50 +177,9 @@ def test_no_stripe_gives_no_points():
 # --- real FabScanPi frames ---------------------------------------------------------------------
 
 
-def fabscan_camera() -> tuple[CameraModel, LaserPlane]:
-    """The scanner's camera and its laser 0 plane (camera frame) from its own configuration.
-
-    Its principal point (625.5, 808.4) is near the centre of the turned 1232 × 1640 image
-    (615.5, 819.5), not of the stored 1640 × 1232 one (819.5, 615.5): the matrix is for the
-    frames as the scanner processes them, turned, as ``fabscan_image`` returns them.
-    """
-    config = json.loads((FABSCAN / "reference_dummy.config.json").read_text())["calibration"]
-    camera = CameraModel(
-        "fabscan", 1232, 1640, np.array(config["camera_matrix"]), config["distortion_vector"]
-    )
-    plane = config["laser_planes"][0]
-    return camera, LaserPlane(0, plane["normal"], plane["distance"])
-
-
 @pytest.fixture(scope="module")
 def fabscan_views():
     return load_fabscan_views()
-
-
-def load_fabscan_views() -> dict[int, list[PlaneView]]:
-    """Per laser, a PlaneView for each FabScanPi pattern frame, with its detected board pose and
-    its stripe found with the settings for the scanner's wide red stripes."""
-    settings = StripeSettings(**FABSCAN_SETTINGS)
-    camera, _ = fabscan_camera()
-    views: dict[int, list[PlaneView]] = {0: [], 1: []}
-    for number in FABSCAN_PATTERNS:
-        detection = detect(FABSCAN_BOARD, fabscan_image(number), f"{number:03d}")
-        assert detection is not None, number
-        T_cam_board = board_pose(detection, camera)
-        for laser in (0, 1):
-            views[laser].append(
-                PlaneView(
-                    name=f"{number + 1 + laser:03d}",
-                    camera_index=0,
-                    camera=camera,
-                    T_sensor_cam=np.eye(4),  # the scanner's planes are in its camera's frame
-                    T_cam_board=T_cam_board,
-                    pixels=stripe_pixels(
-                        red_laser_difference(fabscan_image(number + 1 + laser)), None, settings
-                    ),
-                )
-            )
-    return views
 
 
 @needs_fabscan

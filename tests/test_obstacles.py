@@ -8,6 +8,7 @@ import yaml
 from scipy.spatial.transform import Rotation
 
 from stripescan.modeling.obstacles import describe_obstacles, model_obstacles
+from tests.helpers.point_sets import cube_surface
 
 
 def _box_points(n: int, size_mm: tuple[float, float, float], seed: int) -> np.ndarray:
@@ -64,17 +65,9 @@ def test_bad_nodes_are_refused():
         describe_obstacles(np.zeros((2, 3)), np.array([0, 3]), np.array([0, 0]))
 
 
-def _cube_surface(n: int, corner_mm: tuple[float, float, float], seed: int) -> np.ndarray:
-    """``n`` points uniform on the faces of a 100 mm cube whose lowest corner is ``corner_mm``."""
-    rng = np.random.default_rng(seed)
-    points = rng.uniform(0.0, 100.0, (n, 3))
-    points[np.arange(n), rng.integers(0, 3, n)] = 100.0 * rng.integers(0, 2, n)
-    return points + corner_mm
-
-
 def test_two_separated_cubes_are_modelled_as_two_obstacles():
-    left = _cube_surface(4000, (0.0, 0.0, 0.0), seed=0)
-    right = _cube_surface(4000, (400.0, 50.0, 0.0), seed=1)
+    left = cube_surface(4000, corner_mm=(0.0, 0.0, 0.0), seed=0)
+    right = cube_surface(4000, corner_mm=(400.0, 50.0, 0.0), seed=1)
     points = np.vstack([left, right])
     model = model_obstacles(points, 100, gng_params={"lambda_": 100, "n_signals": 40_000})
     assert len(model.obstacles) == 2
@@ -102,8 +95,8 @@ def test_an_edge_across_a_gap_is_cut_when_the_nodes_are_coarser_than_the_gap():
     """Two 100 mm cubes 30 mm apart, 30 nodes (~60 mm apart): GNG links the cubes across the
     gap, and one cluster comes out; with the gap known (15 mm) the link is cut: two clusters,
     the points split as their nearest nodes are (a few near the gap go across)."""
-    left = _cube_surface(3000, (0.0, 0.0, 0.0), seed=0)
-    right = _cube_surface(3000, (130.0, 0.0, 0.0), seed=1)
+    left = cube_surface(3000, corner_mm=(0.0, 0.0, 0.0), seed=0)
+    right = cube_surface(3000, corner_mm=(130.0, 0.0, 0.0), seed=1)
     points = np.vstack([left, right])
     for seed in range(3):
         assert len(model_obstacles(points, 30, random_state=seed).obstacles) == 1
@@ -114,7 +107,7 @@ def test_an_edge_across_a_gap_is_cut_when_the_nodes_are_coarser_than_the_gap():
 
 
 def test_a_cluster_of_fewer_points_than_min_points_is_noise():
-    cube = _cube_surface(3000, (0.0, 0.0, 0.0), seed=0)
+    cube = cube_surface(3000, corner_mm=(0.0, 0.0, 0.0), seed=0)
     points = np.vstack(
         [cube, [[500.0, 500.0, 500.0], [501.0, 500.0, 500.0], [500.0, 502.0, 500.0]]]
     )

@@ -10,6 +10,7 @@ from scipy.spatial.transform import Rotation
 
 from stripescan.modeling.gng import GrowingNeuralGas
 from stripescan.modeling.patches import complete_faces, model_graph
+from tests.helpers.point_sets import cube_surface
 
 
 def test_components_are_clusters_and_triangles_are_patches():
@@ -198,16 +199,8 @@ def test_complete_faces_leaves_out_nodes_and_checks_positions():
         complete_faces(nodes[:, :2], edges)
 
 
-def _cube_surface(n: int, size_mm: float = 100.0) -> np.ndarray:
-    """``n`` points drawn uniformly on the six faces of a cube [0, size]³ (mm)."""
-    rng = np.random.default_rng(0)
-    points = rng.uniform(0.0, size_mm, (n, 3))
-    points[np.arange(n), rng.integers(0, 3, n)] = size_mm * rng.integers(0, 2, n)
-    return points
-
-
 def test_a_gng_of_a_cube_surface_is_closed_by_face_completion():
-    points = _cube_surface(6000)
+    points = cube_surface(6000)
     gng = GrowingNeuralGas(150, n_signals=30_000, lambda_=100, random_state=0).fit(points)
     node = gng.predict(points)
     winners = np.zeros(len(gng.nodes_), dtype=bool)

@@ -10,7 +10,7 @@ import pytest
 
 from stripescan.config.replay_config import ModelSettings, ReplayConfig
 from stripescan.workflows.obstacle_models import model_voxels
-from tests.pcl_clouds import PCL, VOXEL_MM, milk_voxels, mug_voxels
+from tests.helpers.pcl_clouds import PCL, VOXEL_MM, milk_voxels, mug_voxels
 
 pytestmark = pytest.mark.skipif(not PCL.is_dir(), reason=f"needs the PCL clouds in {PCL}")
 

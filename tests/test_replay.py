@@ -11,26 +11,15 @@ import yaml
 
 from stripescan.cli import main
 from stripescan.config.replay_config import ModelSettings, PictureSettings, ReplayConfig
-from stripescan.config.scene import load_scene
 from stripescan.drivers.session import SessionReader
 from stripescan.report.pictures import PAPER_ERROR_MM
-from stripescan.simulator.record import simulate
 from stripescan.triangulation.ply import read_ply_fields
 from stripescan.workflows.replay import replay
 from tests.conftest import SESSIONS
-from tests.simulated import short_scene
+from tests.helpers.reports import without_times
 
 FIG10 = SESSIONS / "fig10"
 NO_PICTURES = ReplayConfig(pictures=PictureSettings("none"))
-
-
-def _without_times(value):
-    """The report with every ``seconds`` key dropped: what two replays must share."""
-    if isinstance(value, dict):
-        return {k: _without_times(v) for k, v in value.items() if k != "seconds"}
-    if isinstance(value, list):
-        return [_without_times(v) for v in value]
-    return value
 
 
 @pytest.fixture(scope="module")
@@ -40,14 +29,6 @@ def fig10_replay(tmp_path_factory):
         model=ModelSettings(nodes=(50, 250)), pictures=PictureSettings("matplotlib")
     )
     return replay(FIG10, out, config)
-
-
-@pytest.fixture(scope="module")
-def short_session(tmp_path_factory):
-    """Three sweeps of the Fig. 10 scene, simulated once for the module."""
-    folder = tmp_path_factory.mktemp("short")
-    simulate(load_scene(short_scene(folder, sweeps=3)), folder / "session")
-    return folder / "session"
 
 
 def _copy(session, tmp_path):
@@ -99,13 +80,13 @@ def test_the_fig10_replay_writes_every_file_and_finds_two_obstacles(fig10_replay
 def test_replaying_the_same_session_twice_gives_the_same_report(short_session, tmp_path):
     first = replay(short_session, tmp_path / "a", NO_PICTURES).report
     second = replay(short_session, tmp_path / "b", NO_PICTURES).report
-    assert _without_times(first) == _without_times(second)
+    assert without_times(first) == without_times(second)
     assert (tmp_path / "a" / "model-250.ply").read_bytes() == (
         tmp_path / "b" / "model-250.ply"
     ).read_bytes()
     # and again into the same folder: this session's own results are replaced
     again = replay(short_session, tmp_path / "a", NO_PICTURES).report
-    assert _without_times(again) == _without_times(first)
+    assert without_times(again) == without_times(first)
 
 
 def test_print_config_writes_every_default(capsys):

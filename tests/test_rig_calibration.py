@@ -20,6 +20,7 @@ from stripescan.calibration.rig_calibration import (
 )
 from stripescan.utils.transforms import pose_to_matrix
 from stripescan.utils.validation import FieldError
+from tests.helpers.yaml_edits import delete_field, set_field
 
 # --- the rig in memory -----------------------------------------------------------------------
 
@@ -235,33 +236,6 @@ IDENTITY_POSE = {"position_mm": [0.0, 0.0, 0.0], "quaternion_xyzw": [0.0, 0.0, 0
 
 def _matrix_pose(T) -> dict:
     return {"matrix": np.asarray(T).tolist()}
-
-
-def _path(document: dict, field: str):
-    """The container and key of a field path like ``cameras[1].T_sensor_cam.position_mm``."""
-    keys: list = []
-    for part in field.split("."):
-        name, *indices = part.replace("]", "").split("[")
-        keys += [name, *map(int, indices)]
-    for key in keys[:-1]:
-        document = document[key]
-    return document, keys[-1]
-
-
-def set_field(field, value):
-    def change(document):
-        container, key = _path(document, field)
-        container[key] = value
-
-    return change
-
-
-def delete_field(field):
-    def change(document):
-        container, key = _path(document, field)
-        del container[key]
-
-    return change
 
 
 def _scaled():

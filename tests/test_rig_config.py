@@ -2,14 +2,12 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import pytest
-import yaml
 
 from stripescan.config.rig_config import load_rig_config
 from stripescan.utils.validation import FieldError
 from tests.conftest import ROOT
+from tests.helpers.yaml_edits import delete_field, playback_rig_file, set_field
 
 RIGS = ROOT / "fixtures" / "rigs"
 
@@ -24,54 +22,33 @@ def test_bundled_rig_files_load():
     assert bench.settle_s == pytest.approx(0.04)
 
 
-def _variant(tmp_path: Path, edit) -> Path:
-    """A copy of the playback rig file in tmp_path with ``edit(data)`` applied."""
-    data = yaml.safe_load((RIGS / "fig10-playback.yaml").read_text())
-    data["calibration"] = str(ROOT / "fixtures/sessions/fig10/calibration/rig.yaml")
-    for camera in data["cameras"]:
-        camera["session"] = str(ROOT / "fixtures/sessions/fig10")
-    data["poses"]["session"] = str(ROOT / "fixtures/sessions/fig10")
-    edit(data)
-    path = tmp_path / "rig.yaml"
-    path.write_text(yaml.safe_dump(data))
-    return path
-
-
-def _set(path: str, value):
-    def edit(data):
-        *parents, last = path.split(".")
-        node = data
-        for key in parents:
-            node = node[int(key)] if key.isdigit() else node[key]
-        if value is None:
-            del node[last]
-        else:
-            node[last] = value
-
-    return edit
-
-
 @pytest.mark.parametrize(
     ("edit", "message"),
     [
-        (_set("format_version", 2), "field 'format_version': expected 1"),
-        (_set("cameras.0.backend", "gige"), "field 'cameras[0].backend': expected one of"),
-        (_set("cameras.0.session", None), "field 'cameras[0].session': expected a value"),
-        (_set("cameras.0.device", "/dev/video0"), "field 'cameras[0].device': expected a key"),
-        (_set("cameras.1.id", "cam0"), "field 'cameras[1].id': expected a camera id used once"),
-        (_set("cameras.0.pixel_format", "MJPG"), "field 'cameras[0].pixel_format'"),
-        (_set("cameras.0.width", -640), "field 'cameras[0].width': expected a positive"),
-        (_set("lasers", [0, 3]), "field 'lasers': expected laser ids calibrated"),
-        (_set("board.dialect", "grbl"), "field 'board.dialect': expected one of"),
-        (_set("board.retries", "three"), "field 'board.retries'"),
-        (_set("poses.source", "gps"), "field 'poses.source': expected one of"),
-        (_set("poses.file", "p.csv"), "field 'poses.file': expected a key of a session"),
-        (_set("sweep.count", 0), "field 'sweep.count': expected a whole number"),
-        (_set("sweeps", 3), "field 'sweeps'"),
+        (set_field("format_version", 2), "field 'format_version': expected 1"),
+        (set_field("cameras[0].backend", "gige"), "field 'cameras[0].backend': expected one of"),
+        (delete_field("cameras[0].session"), "field 'cameras[0].session': expected a value"),
+        (
+            set_field("cameras[0].device", "/dev/video0"),
+            "field 'cameras[0].device': expected a key",
+        ),
+        (
+            set_field("cameras[1].id", "cam0"),
+            "field 'cameras[1].id': expected a camera id used once",
+        ),
+        (set_field("cameras[0].pixel_format", "MJPG"), "field 'cameras[0].pixel_format'"),
+        (set_field("cameras[0].width", -640), "field 'cameras[0].width': expected a positive"),
+        (set_field("lasers", [0, 3]), "field 'lasers': expected laser ids calibrated"),
+        (set_field("board.dialect", "grbl"), "field 'board.dialect': expected one of"),
+        (set_field("board.retries", "three"), "field 'board.retries'"),
+        (set_field("poses.source", "gps"), "field 'poses.source': expected one of"),
+        (set_field("poses.file", "p.csv"), "field 'poses.file': expected a key of a session"),
+        (set_field("sweep.count", 0), "field 'sweep.count': expected a whole number"),
+        (set_field("sweeps", 3), "field 'sweeps'"),
     ],
 )
 def test_mistakes_name_the_file_and_field(tmp_path, edit, message):
-    path = _variant(tmp_path, edit)
+    path = playback_rig_file(tmp_path, edit)
     with pytest.raises(FieldError) as error:
         load_rig_config(path)
     assert str(error.value).startswith(str(path)), str(error.value)
@@ -83,11 +60,13 @@ def test_cameras_must_be_those_of_the_calibration(tmp_path):
         data["cameras"][1]["id"] = "left"
 
     with pytest.raises(FieldError, match=r"field 'cameras': expected the cameras of"):
-        load_rig_config(_variant(tmp_path, rename))
+        load_rig_config(playback_rig_file(tmp_path, rename))
 
 
 def test_fixed_pose_is_read_as_position_and_quaternion(tmp_path):
     pose = {"position_mm": [1, 2, 3], "rotation_deg": [180, 0, 0]}
-    config = load_rig_config(_variant(tmp_path, _set("poses", {"source": "fixed", "pose": pose})))
+    config = load_rig_config(
+        playback_rig_file(tmp_path, set_field("poses", {"source": "fixed", "pose": pose}))
+    )
     assert config.poses.pose == pytest.approx((1, 2, 3, 1, 0, 0, 0), abs=1e-12)
     assert config.poses.open().pose_at(123) == config.poses.pose

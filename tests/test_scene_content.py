@@ -11,8 +11,7 @@ from stripescan.config.scene import load_scene
 from stripescan.drivers.session import SessionReader
 from stripescan.simulator.record import simulate
 from tests.conftest import SCENES
-from tests.simulated import floor_and
-from tests.test_simulator import read_truth
+from tests.helpers.simulated import floor_and, read_truth
 
 
 def test_a_mesh_file_is_scanned_where_it_stands(tmp_path):

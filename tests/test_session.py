@@ -28,8 +28,8 @@ from stripescan.drivers.session import (
     SessionReader,
     SessionWriter,
 )
+from tests.conftest import ROOT
 
-REPO = Path(__file__).resolve().parents[1]
 CAMERAS = (CameraSpec("cam0", 8, 6), CameraSpec("cam1", 8, 6, "YUYV", 2500.0))
 LASERS = (0, 1, 2)
 POSE = (100.0, -20.5, 300.25, 0.0, 0.0, 0.0, 1.0)
@@ -520,7 +520,7 @@ os._exit(3)  # a hard exit: no close, no flushing of Python buffers
 def start_writer(session: Path, stop: int) -> subprocess.Popen:
     env = {
         **os.environ,
-        "PYTHONPATH": os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")]),
+        "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]),
     }
     return subprocess.Popen(
         [sys.executable, "-c", WRITER_SCRIPT, str(session), str(stop)],

@@ -14,35 +14,19 @@ from stripescan.calibration.rig_calibration import load_rig_calibration
 from stripescan.config.scene import load_scene
 from stripescan.drivers.session import SessionReader
 from stripescan.simulator.record import STRIPES_FILE, VOXELS_FILE, simulate
-from stripescan.simulator.truth_files import read_true_stripes
 from stripescan.utils.transforms import invert
 from stripescan.utils.validation import FieldError
-from tests.simulated import floor_and, short_scene
-
-
-def read_truth(session: SessionReader) -> dict[int, dict[str, np.ndarray]]:
-    """True stripe centres per frame seq: rows, cols and world points (mm)."""
-    truth = read_true_stripes(session.truth_dir)
-    return {
-        int(seq): {
-            "rows": truth.row[truth.seq == seq],
-            "cols": truth.col[truth.seq == seq],
-            "points": truth.points_mm[truth.seq == seq],
-        }
-        for seq in np.unique(truth.seq)
-    }
+from tests.helpers.simulated import floor_and, read_truth, short_scene
 
 
 @pytest.fixture(scope="module")
-def short_session(tmp_path_factory):
-    folder = tmp_path_factory.mktemp("sim")
-    simulate(load_scene(short_scene(folder)), folder / "session")
-    return SessionReader(folder / "session")
+def reader(short_session) -> SessionReader:
+    return SessionReader(short_session)
 
 
-def test_session_is_complete_and_laid_out_per_sweep(short_session):
-    assert short_session.complete and short_session.warnings == ()
-    sweeps = short_session.sweeps()
+def test_session_is_complete_and_laid_out_per_sweep(reader):
+    assert reader.complete and reader.warnings == ()
+    sweeps = reader.sweeps()
     assert len(sweeps) == 3
     for frames in sweeps.values():
         # ambient first, then each laser, each grabbed by both cameras
@@ -52,30 +36,30 @@ def test_session_is_complete_and_laid_out_per_sweep(short_session):
         assert len({f.pose for f in frames}) == 1
 
 
-def test_same_seed_same_session_other_seed_other_noise(short_session, tmp_path):
+def test_same_seed_same_session_other_seed_other_noise(reader, tmp_path):
     simulate(load_scene(short_scene(tmp_path)), tmp_path / "again")
     again = SessionReader(tmp_path / "again")
-    for a, b in zip(short_session.frames, again.frames, strict=True):
-        assert np.array_equal(short_session.read_image(a), again.read_image(b))
-    assert (short_session.truth_dir / STRIPES_FILE).read_bytes() != b""
-    assert gzip.decompress(
-        (short_session.truth_dir / STRIPES_FILE).read_bytes()
-    ) == gzip.decompress((again.truth_dir / STRIPES_FILE).read_bytes())
+    for a, b in zip(reader.frames, again.frames, strict=True):
+        assert np.array_equal(reader.read_image(a), again.read_image(b))
+    assert (reader.truth_dir / STRIPES_FILE).read_bytes() != b""
+    assert gzip.decompress((reader.truth_dir / STRIPES_FILE).read_bytes()) == gzip.decompress(
+        (again.truth_dir / STRIPES_FILE).read_bytes()
+    )
 
     other = tmp_path / "other"
     other.mkdir()
     simulate(load_scene(short_scene(other, sweeps=1, seed=6)), other / "session")
     first = SessionReader(other / "session").frames[0]
-    difference = short_session.read_image(short_session.frames[0]).astype(int) - SessionReader(
+    difference = reader.read_image(reader.frames[0]).astype(int) - SessionReader(
         other / "session"
     ).read_image(first)
     assert 0.3 < np.std(difference) < 3.0  # only the noise differs, by about its own size
 
 
-def test_true_points_lie_on_laser_planes_and_project_to_true_centres(short_session):
-    rig = load_rig_calibration(short_session.calibration_dir / "rig.yaml")
-    truth = read_truth(short_session)
-    by_seq = {f.seq: f for f in short_session.frames}
+def test_true_points_lie_on_laser_planes_and_project_to_true_centres(reader):
+    rig = load_rig_calibration(reader.calibration_dir / "rig.yaml")
+    truth = read_truth(reader)
+    by_seq = {f.seq: f for f in reader.frames}
     checked = 0
     for seq, t in truth.items():
         frame = by_seq[seq]
@@ -93,20 +77,20 @@ def test_true_points_lie_on_laser_planes_and_project_to_true_centres(short_sessi
     assert checked > 3000
 
 
-def test_rendered_stripes_agree_with_true_centres(short_session):
+def test_rendered_stripes_agree_with_true_centres(reader):
     """Background-subtracted centre of mass of each isolated stripe row against the truth."""
-    truth = read_truth(short_session)
+    truth = read_truth(reader)
     ambient = {
-        (f.sweep, f.camera): short_session.read_image(f).astype(float)
-        for f in short_session.frames
+        (f.sweep, f.camera): reader.read_image(f).astype(float)
+        for f in reader.frames
         if f.laser == -1
     }
     errors = []
-    for frame in short_session.frames:
+    for frame in reader.frames:
         if frame.laser < 0 or frame.seq not in truth:
             continue
         t = truth[frame.seq]
-        signal = short_session.read_image(frame) - ambient[(frame.sweep, frame.camera)]
+        signal = reader.read_image(frame) - ambient[(frame.sweep, frame.camera)]
         counts = np.bincount(t["rows"], minlength=signal.shape[0])
         for v, u in zip(t["rows"], t["cols"], strict=True):
             lo, hi = int(round(u)) - 5, int(round(u)) + 6
@@ -126,11 +110,11 @@ def test_rendered_stripes_agree_with_true_centres(short_session):
     assert np.sqrt(np.mean(errors**2)) < 0.15
 
 
-def test_truth_voxels_are_the_voxels_of_the_true_points(short_session):
-    truth = read_truth(short_session)
+def test_truth_voxels_are_the_voxels_of_the_true_points(reader):
+    truth = read_truth(reader)
     points = np.vstack([t["points"] for t in truth.values()])
     expected = {tuple(v) for v in np.floor(points / 10.0).astype(int)}
-    with open(short_session.truth_dir / VOXELS_FILE, newline="") as f:
+    with open(reader.truth_dir / VOXELS_FILE, newline="") as f:
         rows = list(csv.DictReader(f))
     assert {(int(r["i"]), int(r["j"]), int(r["k"])) for r in rows} == expected
     assert {r["role"] for r in rows} == {"cad", "obstacle"}

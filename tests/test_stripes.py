@@ -23,152 +23,28 @@ from stripescan.triangulation.stripes import (
     REJECT_OK,
     REJECT_PARTLY_LIT,
     REJECT_SATURATED,
-    Stripe,
     StripeSettings,
     extract_stripe,
     noise_sigma,
 )
-from tests.conftest import SESSIONS, SHARED_DATA
-from tests.synthetic_stripes import SyntheticStripe, render_stripe, sweep_frames
-from tests.test_simulator import read_truth
-
-NARROW_PX = (0.8, 1.0, 1.2)  # stripe sigmas where three pixels carry the profile
-WIDE_PX = (1.6, 2.0, 2.5, 3.0)
-AMPLITUDES_DN = (60.0, 120.0, 200.0)
-MODERATE_SNR = 40.0
-
-FABSCAN = SHARED_DATA / "fabscanpi_laserplanes"
-FABSCAN_PATTERNS = range(67, 116, 3)  # each followed by laser 0 (+1) and laser 1 (+2)
-FABSCAN_OFF_BOARD = 68  # laser 0 misses the board: only a few rows above and below it are lit
-# The FabScanPi stripes are 7-25 px wide (FWHM): the window must hold one, and Steger's
-# smoothing is widened towards their sigma.
-FABSCAN_SETTINGS = {"window_px": 20, "steger_sigma_px": 3.0}
-needs_fabscan = pytest.mark.skipif(
-    not FABSCAN.is_dir(), reason=f"real FabScanPi frames not found at {FABSCAN}"
+from tests.conftest import SESSIONS
+from tests.helpers.fabscan import (
+    FABSCAN_OFF_BOARD,
+    FABSCAN_SETTINGS,
+    fabscan_frames,
+    needs_fabscan,
 )
-
-
-# --- scoring helpers (also used by the benchmark) ---------------------------------------------
-
-
-def sweep_errors(
-    frames: list[tuple[float, float, SyntheticStripe]], settings: StripeSettings
-) -> tuple[np.ndarray, float]:
-    """Errors (px) of the valid centres of synthetic frames, and the fraction that is valid."""
-    errors, valid = [], 0
-    for _, _, frame in frames:
-        stripe = extract_stripe(frame.laser, frame.ambient, settings=settings)
-        errors.append(stripe.centre[stripe.valid] - frame.truth[stripe.valid])
-        valid += int(stripe.valid.sum())
-    return np.concatenate(errors), valid / sum(len(f.truth) for _, _, f in frames)
-
-
-def fixture_frames(session: SessionReader) -> list[tuple[np.ndarray, np.ndarray, dict]]:
-    """(laser, ambient, truth) for every laser frame of a simulated session."""
-    truth = read_truth(session)
-    out = []
-    for frames in session.sweeps().values():
-        ambient = {f.camera: session.read_image(f) for f in frames if f.laser == -1}
-        for f in frames:
-            if f.laser >= 0:
-                out.append((session.read_image(f), ambient[f.camera], truth.get(f.seq)))
-    return out
-
-
-def score_on_truth(stripe: Stripe, truth: dict | None) -> tuple[np.ndarray, int, int]:
-    """Against a frame's true centres: the errors (px) of the valid centres on rows with
-    exactly one true centre, the number of such rows, and the number of valid centres more
-    than 1 px from every true centre of their row (outliers)."""
-    height = len(stripe.line)
-    rows = np.zeros(0, int) if truth is None else truth["rows"]
-    cols = np.zeros(0) if truth is None else truth["cols"]
-    counts = np.bincount(rows, minlength=height)
-    # the true columns of each row side by side, inf where a row has fewer
-    order = np.argsort(rows, kind="stable")
-    rows, cols = rows[order], cols[order]
-    slot = np.arange(len(rows)) - np.searchsorted(rows, rows)
-    table = np.full((height, max(1, counts.max(initial=0))), np.inf)
-    table[rows, slot] = cols
-    distance = np.min(np.abs(table - stripe.centre[:, None]), axis=1)
-    clean = counts == 1
-    errors = stripe.centre[clean & stripe.valid] - table[clean & stripe.valid, 0]
-    return errors, int(clean.sum()), int(np.sum(stripe.valid & (distance > 1.0)))
-
-
-def fixture_scores(pairs: list, settings: StripeSettings) -> dict[str, float]:
-    """RMS and bias (px) over clean rows' centres within 1 px of the truth, the valid fraction
-    of clean rows, and the outliers (> 1 px from any true centre) over all valid centres."""
-    errors, clean, outliers, valid = [], 0, 0, 0
-    for laser, ambient, truth in pairs:
-        stripe = extract_stripe(laser, ambient, settings=settings)
-        e, n, o = score_on_truth(stripe, truth)
-        errors.append(e)
-        clean += n
-        outliers += o
-        valid += int(stripe.valid.sum())
-    e = np.concatenate(errors)
-    inliers = e[np.abs(e) <= 1.0]
-    return {
-        "rms": float(np.sqrt(np.mean(inliers**2))),
-        "bias": float(np.mean(inliers)),
-        "valid_fraction": len(e) / clean,
-        "outliers": outliers,
-        "outlier_fraction": outliers / valid,
-    }
-
-
-def fabscan_image(number: int) -> np.ndarray:
-    """FabScanPi frame ``number`` as BGR 1640 rows × 1232 columns, its stripes vertical."""
-    path = FABSCAN / "images" / f"calibration_{number:03d}.jpg"
-    image = cv2.imread(str(path), cv2.IMREAD_COLOR)
-    if image is None:
-        raise FileNotFoundError(path)
-    return cv2.flip(cv2.transpose(image), 1)
-
-
-def red_laser_difference(bgr: np.ndarray) -> np.ndarray:
-    """The stripe image of a red-laser colour frame taken without an ambient frame.
-
-    The FabScanPi's laser frames are taken in the dark (background about 1 DN), so no ambient
-    is subtracted, and the lit pattern frame cannot stand in for one. The red channel is used:
-    its centres lie closer to a smooth curve than the luma (grey) image's (median residual
-    0.35 against 0.40 px for Steger). Red minus the other channels' maximum does worse still
-    (0.60 px): it cuts out the stripe's white,
-    saturated core along with the background.
-    """
-    return np.ascontiguousarray(bgr[:, :, 2])
-
-
-def board_rows(pattern: np.ndarray) -> tuple[float, float]:
-    """The image rows (px) spanned by the 10 × 8 inner chessboard corners of a pattern frame."""
-    grey = cv2.cvtColor(pattern, cv2.COLOR_BGR2GRAY)
-    found, corners = cv2.findChessboardCorners(cv2.resize(grey, None, fx=0.5, fy=0.5), (10, 8))
-    if not found:
-        raise ValueError("no 10 × 8 chessboard in the pattern frame")
-    v = 2.0 * corners.reshape(-1, 2)[:, 1] + 0.5  # half-scale pixel centres to full scale
-    return float(v.min()), float(v.max())
-
-
-def fabscan_frames() -> list[tuple[int, np.ndarray, tuple[float, float]]]:
-    """(frame number, red stripe image, board rows) for each laser frame of the data set."""
-    out = []
-    for number in FABSCAN_PATTERNS:
-        rows = board_rows(fabscan_image(number))
-        for laser in (number + 1, number + 2):
-            out.append((laser, red_laser_difference(fabscan_image(laser)), rows))
-    return out
-
-
-def curve_residual(stripe: Stripe, rows: tuple[float, float]) -> tuple[float, float]:
-    """RMS residual (px) of the valid centres in ``rows`` to a cubic u(v), fitted, refitted
-    without the points more than 3 px off, and the fraction of points kept."""
-    v, u = stripe.pixels()[:, 1], stripe.pixels()[:, 0]
-    inside = (v >= rows[0]) & (v <= rows[1])
-    v, u = v[inside], u[inside]
-    keep = np.abs(u - np.polyval(np.polyfit(v, u, 3), v)) <= 3.0
-    residual = u[keep] - np.polyval(np.polyfit(v[keep], u[keep], 3), v[keep])
-    return float(np.sqrt(np.mean(residual**2))), float(keep.mean())
-
+from tests.helpers.stripe_scores import (
+    AMPLITUDES_DN,
+    MODERATE_SNR,
+    NARROW_PX,
+    WIDE_PX,
+    curve_residual,
+    fixture_frames,
+    fixture_scores,
+    sweep_errors,
+)
+from tests.helpers.synthetic_stripes import render_stripe, sweep_frames
 
 # --- synthetic stripes ------------------------------------------------------------------------
 

@@ -3,15 +3,15 @@
 from __future__ import annotations
 
 import re
-from pathlib import Path
 
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from stripescan.drivers.boards import stripescan_protocol as sp
+from tests.conftest import ROOT
 
-DOC = Path(__file__).resolve().parents[1] / "docs" / "protocol.md"
+DOC = ROOT / "docs" / "protocol.md"
 
 # --- strategies ---
 

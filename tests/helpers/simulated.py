@@ -1,14 +1,17 @@
-"""Small scenes written on the fly for tests: a few sweeps of the Fig. 10 geometry."""
+"""Simulated sessions for tests: small scenes of the Fig. 10 geometry written on the fly, and
+the truth a simulated session carries, frame by frame."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import yaml
 
 from stripescan.config.scene import load_scene
 from stripescan.drivers.session import SessionReader
 from stripescan.simulator.record import simulate
+from stripescan.simulator.truth_files import read_true_stripes
 from tests.conftest import SCENES
 
 
@@ -39,3 +42,16 @@ def floor_and(folder: Path, shape: dict, *, sweeps: int = 1) -> SessionReader:
     (folder / "scene.yaml").write_text(yaml.safe_dump(scene))
     simulate(load_scene(folder / "scene.yaml"), folder / "session")
     return SessionReader(folder / "session")
+
+
+def read_truth(session: SessionReader) -> dict[int, dict[str, np.ndarray]]:
+    """True stripe centres per frame seq: rows, cols and world points (mm)."""
+    truth = read_true_stripes(session.truth_dir)
+    return {
+        int(seq): {
+            "rows": truth.row[truth.seq == seq],
+            "cols": truth.col[truth.seq == seq],
+            "points": truth.points_mm[truth.seq == seq],
+        }
+        for seq in np.unique(truth.seq)
+    }

@@ -1,0 +1,113 @@
+"""The real FabScanPi laser-plane frames of ../shared/data/fabscanpi_laserplanes: red-laser
+stripes 7-25 px wide, clipped and speckled, over a 10 × 8 chessboard, with the scanner's own
+camera and laser calibration."""
+
+from __future__ import annotations
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from stripescan.calibration.camera import CameraModel
+from stripescan.calibration.laser_planes import PlaneView
+from stripescan.calibration.rig_calibration import LaserPlane
+from stripescan.calibration.targets import Board, board_pose, detect
+from stripescan.triangulation.stripes import StripeSettings
+from tests.conftest import SHARED_DATA
+from tests.helpers.calibration_views import stripe_pixels
+
+FABSCAN = SHARED_DATA / "fabscanpi_laserplanes"
+FABSCAN_PATTERNS = range(67, 116, 3)  # each followed by laser 0 (+1) and laser 1 (+2)
+FABSCAN_OFF_BOARD = 68  # laser 0 misses the board: only a few rows above and below it are lit
+# The FabScanPi stripes are 7-25 px wide (FWHM): the window must hold one, and Steger's
+# smoothing is widened towards their sigma.
+FABSCAN_SETTINGS = {"window_px": 20, "steger_sigma_px": 3.0}
+needs_fabscan = pytest.mark.skipif(
+    not FABSCAN.is_dir(), reason=f"real FabScanPi frames not found at {FABSCAN}"
+)
+FABSCAN_BOARD = Board("chessboard", (10, 8), 7.0)
+
+
+def fabscan_image(number: int) -> np.ndarray:
+    """FabScanPi frame ``number`` as BGR 1640 rows × 1232 columns, its stripes vertical."""
+    path = FABSCAN / "images" / f"calibration_{number:03d}.jpg"
+    image = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if image is None:
+        raise FileNotFoundError(path)
+    return cv2.flip(cv2.transpose(image), 1)
+
+
+def red_laser_difference(bgr: np.ndarray) -> np.ndarray:
+    """The stripe image of a red-laser colour frame taken without an ambient frame.
+
+    The FabScanPi's laser frames are taken in the dark (background about 1 DN), so no ambient
+    is subtracted, and the lit pattern frame cannot stand in for one. The red channel is used:
+    its centres lie closer to a smooth curve than the luma (grey) image's (median residual
+    0.35 against 0.40 px for Steger). Red minus the other channels' maximum does worse still
+    (0.60 px): it cuts out the stripe's white,
+    saturated core along with the background.
+    """
+    return np.ascontiguousarray(bgr[:, :, 2])
+
+
+def board_rows(pattern: np.ndarray) -> tuple[float, float]:
+    """The image rows (px) spanned by the 10 × 8 inner chessboard corners of a pattern frame."""
+    grey = cv2.cvtColor(pattern, cv2.COLOR_BGR2GRAY)
+    found, corners = cv2.findChessboardCorners(cv2.resize(grey, None, fx=0.5, fy=0.5), (10, 8))
+    if not found:
+        raise ValueError("no 10 × 8 chessboard in the pattern frame")
+    v = 2.0 * corners.reshape(-1, 2)[:, 1] + 0.5  # half-scale pixel centres to full scale
+    return float(v.min()), float(v.max())
+
+
+def fabscan_frames() -> list[tuple[int, np.ndarray, tuple[float, float]]]:
+    """(frame number, red stripe image, board rows) for each laser frame of the data set."""
+    out = []
+    for number in FABSCAN_PATTERNS:
+        rows = board_rows(fabscan_image(number))
+        for laser in (number + 1, number + 2):
+            out.append((laser, red_laser_difference(fabscan_image(laser)), rows))
+    return out
+
+
+def fabscan_camera() -> tuple[CameraModel, LaserPlane]:
+    """The scanner's camera and its laser 0 plane (camera frame) from its own configuration.
+
+    Its principal point (625.5, 808.4) is near the centre of the turned 1232 × 1640 image
+    (615.5, 819.5), not of the stored 1640 × 1232 one (819.5, 615.5): the matrix is for the
+    frames as the scanner processes them, turned, as ``fabscan_image`` returns them.
+    """
+    config = json.loads((FABSCAN / "reference_dummy.config.json").read_text())["calibration"]
+    camera = CameraModel(
+        "fabscan", 1232, 1640, np.array(config["camera_matrix"]), config["distortion_vector"]
+    )
+    plane = config["laser_planes"][0]
+    return camera, LaserPlane(0, plane["normal"], plane["distance"])
+
+
+def load_fabscan_views() -> dict[int, list[PlaneView]]:
+    """Per laser, a PlaneView for each FabScanPi pattern frame, with its detected board pose and
+    its stripe found with the settings for the scanner's wide red stripes."""
+    settings = StripeSettings(**FABSCAN_SETTINGS)
+    camera, _ = fabscan_camera()
+    views: dict[int, list[PlaneView]] = {0: [], 1: []}
+    for number in FABSCAN_PATTERNS:
+        detection = detect(FABSCAN_BOARD, fabscan_image(number), f"{number:03d}")
+        assert detection is not None, number
+        T_cam_board = board_pose(detection, camera)
+        for laser in (0, 1):
+            views[laser].append(
+                PlaneView(
+                    name=f"{number + 1 + laser:03d}",
+                    camera_index=0,
+                    camera=camera,
+                    T_sensor_cam=np.eye(4),  # the scanner's planes are in its camera's frame
+                    T_cam_board=T_cam_board,
+                    pixels=stripe_pixels(
+                        red_laser_difference(fabscan_image(number + 1 + laser)), None, settings
+                    ),
+                )
+            )
+    return views
