@@ -14,36 +14,14 @@ import subprocess
 import sys
 import tomllib
 import zipfile
-from pathlib import Path
 
 from tests.conftest import ROOT
-
-# Repository folder -> the package it is installed as.
-FOLDERS = {
-    "stripescan": "stripescan",
-    "drivers": "stripescan.drivers",
-    "calibration": "stripescan.calibration",
-    "triangulation": "stripescan.triangulation",
-    "modeling": "stripescan.modeling",
-}
-BARE_NAMES = ("drivers", "calibration", "triangulation", "modeling", "tests", "benchmarks")
-
-
-def _modules() -> dict[str, Path]:
-    """Every module of the source tree by its installed dotted name -> its file."""
-    modules = {}
-    for folder, package in FOLDERS.items():
-        for path in sorted((ROOT / folder).rglob("*.py")):
-            parts = path.relative_to(ROOT / folder).with_suffix("").parts
-            if parts[-1] == "__init__":
-                parts = parts[:-1]
-            modules[".".join((package, *parts))] = path
-    return modules
+from tests.helpers.source_tree import BARE_NAMES, FOLDERS, source_modules
 
 
 def test_the_package_list_maps_every_folder_of_the_tree():
     config = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
-    packages = {name for name, path in _modules().items() if path.name == "__init__.py"}
+    packages = {name for name, path in source_modules().items() if path.name == "__init__.py"}
     assert set(config["packages"]) == packages
     mapped = {package: folder for folder, package in FOLDERS.items() if package != folder}
     assert config["package-dir"] == mapped
@@ -67,7 +45,7 @@ def test_the_wheel_holds_one_top_level_name_and_every_module(tmp_path):
     names = zipfile.ZipFile(wheel).namelist()
     top = {name.split("/")[0] for name in names}
     assert {name for name in top if not name.endswith(".dist-info")} == {"stripescan"}
-    installed = {"/".join(module.split(".")) for module in _modules()}
+    installed = {"/".join(module.split(".")) for module in source_modules()}
     files = {name.removesuffix(".py").removesuffix("/__init__") for name in names}
     assert installed <= files, sorted(installed - files)
 
@@ -75,7 +53,7 @@ def test_the_wheel_holds_one_top_level_name_and_every_module(tmp_path):
 def test_every_module_imports_by_its_one_name_alone(tmp_path):
     # From a folder outside the checkout, so that no bare folder name can be found by accident.
     # A __main__ module is a script: importing it runs the command.
-    names = sorted(name for name in _modules() if not name.endswith(".__main__"))
+    names = sorted(name for name in source_modules() if not name.endswith(".__main__"))
     script = (
         "import importlib, sys\n"
         f"for name in {names!r}:\n"
@@ -84,3 +62,16 @@ def test_every_module_imports_by_its_one_name_alone(tmp_path):
         "assert not bare, bare\n"
     )
     subprocess.run([sys.executable, "-c", script], cwd=tmp_path, check=True)
+
+
+def test_no_two_modules_share_a_name():
+    # A name says what a module holds; two of one name in the tree would hold two things.
+    files = [
+        path
+        for folder in (*FOLDERS, "tests", "benchmarks")
+        for path in (ROOT / folder).rglob("*.py")
+        if path.stem not in ("__init__", "__main__")
+    ]
+    names = [path.stem for path in files]
+    shared = sorted({name for name in names if names.count(name) > 1})
+    assert not shared, [str(p.relative_to(ROOT)) for p in files if p.stem in shared]
