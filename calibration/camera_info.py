@@ -25,7 +25,7 @@ import numpy as np
 from stripescan.utils.yaml_fields import FieldReader
 from stripescan.utils.yaml_text import write_yaml
 
-from .camera import DISTORTION_MODELS, CameraModel
+from .camera_model import DISTORTION_MODELS, CameraModel
 
 # Where each CameraModel argument is in the file, for its refusals.
 _FIELDS = {

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from .camera import CameraModel
+from .camera_model import CameraModel
 from .targets import Detection, ViewSet
 
 #: Cells per image side for :attr:`IntrinsicsResult.coverage`.
@@ -74,7 +74,7 @@ def coverage(detections: list[Detection], image_size: tuple[int, int]) -> float:
     if not detections:
         return 0.0
     points = np.concatenate([d.image_points for d in detections])
-    # Pixel centres span -0.5 .. W-0.5 (calibration.camera).
+    # Pixel centres span -0.5 .. W-0.5 (calibration.camera_model).
     column = np.clip(((points[:, 0] + 0.5) / width * COVERAGE_CELLS).astype(int), 0, 9)
     row = np.clip(((points[:, 1] + 0.5) / height * COVERAGE_CELLS).astype(int), 0, 9)
     return len(set(zip(column.tolist(), row.tolist(), strict=True))) / COVERAGE_CELLS**2

@@ -27,7 +27,7 @@ import numpy as np
 
 from stripescan.utils.transforms import transform_points
 
-from .camera import CameraModel
+from .camera_model import CameraModel
 from .planes import Plane, points_on_plane
 from .rig_calibration import LaserPlane
 

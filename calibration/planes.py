@@ -12,7 +12,7 @@ from typing import Protocol
 
 import numpy as np
 
-from .camera import CameraModel
+from .camera_model import CameraModel
 
 
 class PlaneLike(Protocol):

@@ -40,8 +40,8 @@ from stripescan.utils.validation import FieldError, is_finite_real, is_int
 from stripescan.utils.yaml_fields import FieldReader
 from stripescan.utils.yaml_text import write_yaml
 
-from .camera import CameraModel
 from .camera_info import read_camera_info, write_camera_info
+from .camera_model import CameraModel
 
 FORMAT_VERSION = 1
 STRIPE_ORIENTATIONS = ("vertical", "horizontal")

@@ -15,7 +15,7 @@ import numpy as np
 
 from stripescan.utils.transforms import invert
 
-from .camera import CameraModel
+from .camera_model import CameraModel
 from .targets import Detection, ViewSet, board_pose
 
 #: How a cam0 view name is paired with a cam1 view name: a mapping, a function (None for no

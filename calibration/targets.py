@@ -27,7 +27,7 @@ import numpy as np
 from stripescan.utils.validation import FieldError, is_int, is_positive_finite
 from stripescan.utils.yaml_fields import FieldReader
 
-from .camera import CameraModel
+from .camera_model import CameraModel
 
 BOARD_KINDS = ("chessboard", "charuco", "circles", "asymmetric_circles")
 

@@ -11,8 +11,8 @@ import yaml
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from stripescan.calibration.camera import DISTORTION_MODELS, CameraModel
 from stripescan.calibration.camera_info import read_camera_info, write_camera_info
+from stripescan.calibration.camera_model import DISTORTION_MODELS, CameraModel
 from stripescan.utils.validation import FieldError
 from tests.helpers.yaml_edits import delete_field, set_field
 

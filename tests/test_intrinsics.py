@@ -8,8 +8,8 @@ import cv2
 import numpy as np
 import pytest
 
-from stripescan.calibration.camera import CameraModel
 from stripescan.calibration.camera_info import read_camera_info
+from stripescan.calibration.camera_model import CameraModel
 from stripescan.calibration.intrinsics import calibrate_intrinsics, coverage
 from stripescan.calibration.targets import Board, Detection, ViewSet, detect_views, load_board
 from stripescan.workflows.calibration_routine import images_from_session

@@ -8,7 +8,7 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from stripescan.calibration.camera import CameraModel
+from stripescan.calibration.camera_model import CameraModel
 from stripescan.calibration.planes import Plane, intersect_rays, points_on_plane
 from stripescan.calibration.rig_calibration import LaserPlane
 from stripescan.triangulation.geometry import MIN_INCIDENCE_DEG

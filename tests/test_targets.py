@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
-from stripescan.calibration.camera import CameraModel
+from stripescan.calibration.camera_model import CameraModel
 from stripescan.calibration.rig_calibration import load_rig_calibration
 from stripescan.calibration.targets import (
     Board,

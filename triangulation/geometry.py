@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from stripescan.calibration.camera import CameraModel
+from stripescan.calibration.camera_model import CameraModel
 from stripescan.calibration.planes import Plane, points_on_plane
 
 # Rays closer than this to the laser plane's direction meet it at a point whose depth is

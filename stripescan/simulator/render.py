@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 import open3d as o3d
 
-from stripescan.calibration.camera import CameraModel
+from stripescan.calibration.camera_model import CameraModel
 from stripescan.config.scene import Scene
 from stripescan.modeling.shapes import raycasting_scene
 from stripescan.simulator.imaging import Imaging

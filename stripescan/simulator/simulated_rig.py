@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from stripescan.calibration.camera import CameraModel
+from stripescan.calibration.camera_model import CameraModel
 from stripescan.calibration.rig_calibration import LaserPlane, RigCalibration
 from stripescan.simulator.scan_path import look_at
 from stripescan.utils.yaml_fields import FieldReader

@@ -10,7 +10,7 @@ import cv2
 import numpy as np
 import pytest
 
-from stripescan.calibration.camera import CameraModel
+from stripescan.calibration.camera_model import CameraModel
 from stripescan.calibration.laser_planes import PlaneView
 from stripescan.calibration.rig_calibration import LaserPlane
 from stripescan.calibration.targets import Board, board_pose, detect

@@ -1,4 +1,4 @@
-"""Tests of calibration.camera: projection, distortion and its inverse, rays, validation."""
+"""Tests of calibration.camera_model: projection, distortion and its inverse, rays, validation."""
 
 import math
 
@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from stripescan.calibration.camera import DISTORTION_MODELS, CameraModel
+from stripescan.calibration.camera_model import DISTORTION_MODELS, CameraModel
 
 W, H = 640, 480
 
