@@ -6,8 +6,9 @@ code, the V4L2 camera never reads sessions. The table is the one list of a kind 
 configuration files are checked against it and the command line offers its names.
 
 What a configuration file may set for a backend are the keyword arguments of its constructor,
-read off the constructor itself: their names, whether they have a default, and the kinds of
-value their annotations admit (:data:`FILE_KINDS`). Arguments of other kinds (a factory that a
+read off the constructor itself (and off its base class's, where it passes ``**options`` on):
+their names, whether they have a default, and the kinds of value their annotations admit
+(:data:`FILE_KINDS`). Arguments of other kinds (a factory that a
 test hands in) are for code, not files; arguments the caller always sets itself, such as a
 camera's id, are named in ``given``.
 """
@@ -81,23 +82,30 @@ class Backends(Mapping[str, str]):
 
     def options(self, name: str) -> dict[str, Option]:
         """The options of backend ``name`` a configuration file may set, by name, in the order
-        of the constructor."""
-        cls = self.load(name)
-        hints = typing.get_type_hints(cls.__init__)
-        options = {}
-        for parameter in list(inspect.signature(cls.__init__).parameters.values())[1:]:
-            if parameter.name in self.given or parameter.kind in (
-                parameter.VAR_POSITIONAL,
-                parameter.VAR_KEYWORD,
-            ):
+        of the constructor. A constructor that takes ``**options`` passes them on to its base
+        class, whose options then count too."""
+        options: dict[str, Option] = {}
+        for cls in self.load(name).__mro__:
+            if "__init__" not in vars(cls):
                 continue
-            kinds = _file_kinds(hints.get(parameter.name, Any))
-            required = parameter.default is parameter.empty
-            if kinds is None:
-                if required:
-                    raise TypeError(f"{cls.__name__}: {parameter.name} cannot come from a file")
-                continue
-            options[parameter.name] = Option(parameter.name, kinds, required)
+            hints = typing.get_type_hints(cls.__init__)
+            parameters = list(inspect.signature(cls.__init__).parameters.values())[1:]
+            for parameter in parameters:
+                if (
+                    parameter.name in self.given
+                    or parameter.name in options
+                    or parameter.kind in (parameter.VAR_POSITIONAL, parameter.VAR_KEYWORD)
+                ):
+                    continue
+                kinds = _file_kinds(hints.get(parameter.name, Any))
+                required = parameter.default is parameter.empty
+                if kinds is None:
+                    if required:
+                        raise TypeError(f"{cls.__name__}: {parameter.name} cannot come from a file")
+                    continue
+                options[parameter.name] = Option(parameter.name, kinds, required)
+            if not any(p.kind is p.VAR_KEYWORD for p in parameters):
+                break
         return options
 
 

@@ -7,13 +7,15 @@ from pathlib import Path
 
 import pytest
 
+from stripescan.config import rig_config
 from stripescan.config.rig_config import load_rig_config
 from stripescan.drivers.backends import Backends
 from stripescan.drivers.boards.board_dialects import BOARD_DIALECTS
 from stripescan.drivers.boards.laser_board import LaserBoard
 from stripescan.drivers.cameras.camera import Camera
 from stripescan.drivers.cameras.camera_backends import CAMERA_BACKENDS
-from stripescan.drivers.emulator.board_emulator import FIRMWARES
+from stripescan.drivers.emulator import board_emulator
+from stripescan.drivers.emulator.board_emulator import FIRMWARES, BoardEmulator
 from stripescan.utils.validation import FieldError
 from tests.conftest import ROOT
 from tests.helpers.yaml_edits import playback_rig_file
@@ -91,3 +93,30 @@ def test_an_option_of_the_wrong_kind_names_its_field(tmp_path, edit, field, word
     with pytest.raises(FieldError) as caught:
         load_rig_config(playback_rig_file(tmp_path, edit))
     assert caught.value.field == field and words in str(caught.value)
+
+
+def test_a_new_dialect_is_one_module_and_one_line(tmp_path, monkeypatch):
+    toy = "tests.helpers.toy_dialect"
+    boards = Backends(
+        "board dialect",
+        LaserBoard,
+        {**BOARD_DIALECTS, "toy": f"{toy}:ToyBoard"},
+        given=BOARD_DIALECTS.given,
+    )
+    firmwares = Backends(
+        "board firmware", FIRMWARES.base, {**FIRMWARES, "toy": f"{toy}:ToyFirmware"}
+    )
+    monkeypatch.setattr(rig_config, "BOARD_DIALECTS", boards)
+    monkeypatch.setattr(board_emulator, "FIRMWARES", firmwares)
+
+    def edit(data):
+        data["board"] = {"dialect": "toy", "greeting": "HI", "timeout_s": 0.2}
+
+    config = load_rig_config(playback_rig_file(tmp_path, edit))
+    assert config.board.options == {"greeting": "HI", "timeout_s": 0.2}
+    with BoardEmulator(dialect="toy") as emulator:
+        with config.board.board(emulator.device, config.lasers) as board:
+            assert board.firmware == "HI"
+            board.set_laser(2)
+            assert emulator.mask == 0b100
+        assert emulator.mask == 0

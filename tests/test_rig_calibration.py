@@ -1,4 +1,4 @@
-"""Tests of calibration.rig: the rig and rig.yaml."""
+"""Tests of calibration.rig_calibration: the rig's calibration and rig.yaml."""
 
 import copy
 import tempfile
