@@ -144,15 +144,12 @@ class HorusBoard(SerialLaserBoard):
     def _reply(self, what: str, received: list[bytes]) -> hp.HorusReply | None:
         """The next non-blank line as a reply; None, noting the bad bytes, to send again."""
         deadline = time.monotonic() + self._timeout_s
-        while True:
-            line = self._read_line(deadline, what)
-            if not line.endswith(b"\n"):
-                if line:
-                    received.append(line)
+        while (line := self._next_line(deadline, what, received)) is not None:
+            if not line.strip():
+                continue
+            reply = hp.parse_horus_reply(line)
+            if isinstance(reply, Unparsable):
+                received.append(line)
                 return None
-            if line.strip():
-                reply = hp.parse_horus_reply(line)
-                if isinstance(reply, Unparsable):
-                    received.append(line)
-                    return None
-                return reply
+            return reply
+        return None

@@ -341,6 +341,16 @@ class SerialLaserBoard(LaserBoard):
             with self._line(what):
                 self._rx += self._serial.read(max(1, self._serial.in_waiting))
 
+    def _next_line(self, deadline: float, what: str, received: list[bytes]) -> bytes | None:
+        """The next whole line (with its "\\n") before ``deadline`` (monotonic s); None once it
+        has passed, the bytes of a line it cut short noted in ``received``."""
+        line = self._read_line(deadline, what)
+        if line.endswith(b"\n"):
+            return line
+        if line:
+            received.append(line)
+        return None
+
     def _no_reply(self, what: str, lacking: str, received: list[bytes]) -> BoardTimeout:
         """The error of command ``what``, which got ``lacking`` ("no valid reply") in all its
         attempts; ``received`` are the bad lines that came instead."""

@@ -123,12 +123,7 @@ class StripescanBoard(SerialLaserBoard):
     ) -> sp.Reply | None:
         """The reply to one attempt, or None to send again."""
         deadline = time.monotonic() + self._timeout_s
-        while True:
-            line = self._read_line(deadline, what)
-            if not line.endswith(b"\n"):
-                if line:
-                    received.append(line)
-                return None
+        while (line := self._next_line(deadline, what, received)) is not None:
             reply = sp.parse_reply(line)
             if isinstance(reply, Unparsable):
                 received.append(line)
@@ -149,6 +144,7 @@ class StripescanBoard(SerialLaserBoard):
                     reason=reply.reason,
                 )
             return reply
+        return None
 
 
 def _answers(reply: sp.Reply, verb: str) -> bool:
