@@ -10,6 +10,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from stripescan.utils.validation import FieldError, is_int
 from stripescan.utils.yaml_fields import FieldReader
 
 
@@ -23,6 +24,7 @@ class Imaging:
     in DN before noise; ``full_well_e`` electrons make 255 DN, which sets the shot noise; past
     that the pixel saturates.
     ``supersample`` odd n casts n×n rays per pixel and averages them (antialiasing).
+    ``ambient_direction`` is stored as a unit vector.
     """
 
     exposure_us: float = 4000.0
@@ -34,6 +36,23 @@ class Imaging:
     read_noise_dn: float = 0.4
     black_level_dn: float = 0.0
     supersample: int = 1
+
+    def __post_init__(self) -> None:
+        for name in ("exposure_us", "full_well_e"):
+            if not getattr(self, name) > 0:
+                raise FieldError(name, "a positive number", getattr(self, name))
+        for name in ("ambient_dn", "blur_sigma_px", "read_noise_dn", "black_level_dn"):
+            if not getattr(self, name) >= 0:
+                raise FieldError(name, "a number >= 0", getattr(self, name))
+        if not 0.0 <= self.ambient_diffuse <= 1.0:
+            raise FieldError("ambient_diffuse", "a share in [0, 1]", self.ambient_diffuse)
+        if not is_int(self.supersample) or self.supersample < 1 or self.supersample % 2 == 0:
+            raise FieldError("supersample", "an odd whole number of at least 1", self.supersample)
+        direction = np.asarray(self.ambient_direction, dtype=np.float64)
+        if direction.shape != (3,) or not np.linalg.norm(direction) > 0:
+            raise FieldError("ambient_direction", "a non-zero vector", list(direction))
+        unit = tuple(float(v) for v in direction / np.linalg.norm(direction))
+        object.__setattr__(self, "ambient_direction", unit)
 
     def expose(self, radiance_dn: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """An 8-bit image (H, W) from noiseless radiance (H, W, DN), using ``rng`` for noise."""
@@ -53,22 +72,12 @@ class Imaging:
 
 def read_imaging(path: Path, data: Mapping[str, Any]) -> Imaging:
     """The imaging parameters of a scene's ``imaging`` mapping; defaults fill what is absent."""
-    d = Imaging()
     f = FieldReader(path, data, "imaging", allowed=tuple(Imaging.__dataclass_fields__))
-    supersample = f.integer("supersample", default=d.supersample)
-    if supersample < 1 or supersample % 2 == 0:
-        f.fail("supersample", "an odd whole number of at least 1", supersample)
-    direction = f.numbers("ambient_direction", (3,), default=d.ambient_direction)
-    if np.linalg.norm(direction) == 0:
-        f.fail("ambient_direction", "a non-zero vector", list(direction))
-    return Imaging(
-        exposure_us=f.number("exposure_us", default=d.exposure_us, positive=True),
-        ambient_dn=f.number("ambient_dn", default=d.ambient_dn, low=0.0),
-        ambient_direction=tuple(direction / np.linalg.norm(direction)),
-        ambient_diffuse=f.number("ambient_diffuse", default=d.ambient_diffuse, low=0.0, high=1.0),
-        blur_sigma_px=f.number("blur_sigma_px", default=d.blur_sigma_px, low=0.0),
-        full_well_e=f.number("full_well_e", default=d.full_well_e, positive=True),
-        read_noise_dn=f.number("read_noise_dn", default=d.read_noise_dn, low=0.0),
-        black_level_dn=f.number("black_level_dn", default=d.black_level_dn, low=0.0),
-        supersample=supersample,
-    )
+    values = {
+        name: f.integer(name) if name == "supersample" else f.number(name)
+        for name in Imaging.__dataclass_fields__
+        if name != "ambient_direction" and f.has(name)
+    }
+    if f.has("ambient_direction"):
+        values["ambient_direction"] = tuple(f.numbers("ambient_direction", (3,)))
+    return f.build(None, Imaging, **values)

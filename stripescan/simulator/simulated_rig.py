@@ -17,6 +17,7 @@ import numpy as np
 from stripescan.calibration.camera_model import CameraModel
 from stripescan.calibration.rig_calibration import LaserPlane, RigCalibration
 from stripescan.simulator.scan_path import look_at
+from stripescan.utils.validation import FieldError
 from stripescan.utils.yaml_fields import FieldReader
 
 
@@ -27,7 +28,8 @@ class LaserProjector:
     The sheet lies in the plane with unit ``normal``; it leaves the origin around the unit
     ``direction`` (in the plane) within ±``fan_deg``/2. Across the sheet the light falls off as a
     Gaussian of standard deviation ``sheet_sigma_mm``. ``peak_dn`` is the grey level a white
-    Lambertian surface facing the laser at 500 mm reaches on the sheet's centre line.
+    Lambertian surface facing the laser at 500 mm reaches on the sheet's centre line. The
+    normal and direction are stored as unit vectors.
     """
 
     id: int
@@ -37,6 +39,28 @@ class LaserProjector:
     fan_deg: float = 70.0
     sheet_sigma_mm: float = 1.5
     peak_dn: float = 400.0
+
+    def __post_init__(self) -> None:
+        unit = {}
+        for name in ("normal", "direction"):
+            vector = np.asarray(getattr(self, name), dtype=np.float64)
+            if vector.shape != (3,) or not np.linalg.norm(vector) > 0:
+                raise FieldError(name, "a non-zero vector (3 numbers)", vector.tolist())
+            unit[name] = vector / np.linalg.norm(vector)
+        if abs(unit["normal"] @ unit["direction"]) > 1e-6:
+            raise FieldError(
+                "direction",
+                "a direction in the sheet (perpendicular to normal)",
+                unit["direction"].tolist(),
+            )
+        if not 1.0 <= self.fan_deg <= 179.0:
+            raise FieldError("fan_deg", "a fan angle in [1, 179] degrees", self.fan_deg)
+        for name in ("sheet_sigma_mm", "peak_dn"):
+            if not getattr(self, name) > 0:
+                raise FieldError(name, "a positive number", getattr(self, name))
+        object.__setattr__(self, "origin", np.asarray(self.origin, dtype=np.float64))
+        object.__setattr__(self, "normal", unit["normal"])
+        object.__setattr__(self, "direction", unit["direction"])
 
     def plane(self) -> LaserPlane:
         return LaserPlane(
@@ -107,21 +131,17 @@ def _read_camera(item: FieldReader) -> tuple[CameraModel, np.ndarray]:
 
 
 def _read_laser(item: FieldReader) -> LaserProjector:
-    normal = item.numbers("normal", (3,))
-    direction = item.numbers("direction", (3,))
-    normal, direction = normal / np.linalg.norm(normal), direction / np.linalg.norm(direction)
-    if abs(normal @ direction) > 1e-6:
-        item.fail(
-            "direction", "a direction in the sheet (perpendicular to normal)", list(direction)
-        )
-    return LaserProjector(
+    return item.build(
+        None,
+        LaserProjector,
+        {"origin": "origin_mm"},
         id=item.integer("id"),
         origin=item.numbers("origin_mm", (3,)),
-        normal=normal,
-        direction=direction,
-        fan_deg=item.number("fan_deg", default=70.0, low=1.0, high=179.0),
-        sheet_sigma_mm=item.number("sheet_sigma_mm", default=1.5, positive=True),
-        peak_dn=item.number("peak_dn", default=400.0, positive=True),
+        normal=item.numbers("normal", (3,)),
+        direction=item.numbers("direction", (3,)),
+        fan_deg=item.number("fan_deg", default=70.0),
+        sheet_sigma_mm=item.number("sheet_sigma_mm", default=1.5),
+        peak_dn=item.number("peak_dn", default=400.0),
     )
 
 
