@@ -12,7 +12,7 @@ from stripescan.calibration.camera_info import read_camera_info
 from stripescan.calibration.camera_model import CameraModel
 from stripescan.calibration.intrinsics import calibrate_intrinsics, coverage
 from stripescan.calibration.targets import Board, Detection, ViewSet, detect_views, load_board
-from stripescan.workflows.calibration_routine import images_from_session
+from stripescan.workflows.calibration_images import images_from_session
 from tests.conftest import ROOT, SESSIONS, SHARED_DATA
 from tests.helpers.calibration_views import left_views
 

@@ -12,7 +12,7 @@ from stripescan.calibration.rig_calibration import load_rig_calibration
 from stripescan.calibration.stereo import calibrate_stereo
 from stripescan.calibration.targets import Board, Detection, ViewSet, detect_views, load_board
 from stripescan.utils.transforms import invert
-from stripescan.workflows.calibration_routine import (
+from stripescan.workflows.calibration_images import (
     images_from_folder,
     images_from_session,
     pairs_from_session,

@@ -22,7 +22,7 @@ from stripescan.config.scene import load_scene
 from stripescan.drivers.session import SessionReader
 from stripescan.triangulation.stripes import StripeSettings, extract_stripe
 from stripescan.utils.transforms import invert, pose_to_matrix
-from stripescan.workflows.calibration_routine import images_from_folder
+from stripescan.workflows.calibration_images import images_from_folder
 from tests.conftest import ROOT, SESSIONS, SHARED_DATA
 
 CALIBRATION = SESSIONS / "calibration"
