@@ -28,7 +28,7 @@ from benchmarks.figures import Figure
 from stripescan.drivers.session import SessionReader
 from stripescan.triangulation.stripes import METHODS, StripeSettings, extract_stripe
 from tests.conftest import SESSIONS
-from tests.helpers.fabscan import FABSCAN, FABSCAN_OFF_BOARD, FABSCAN_SETTINGS, fabscan_frames
+from tests.helpers.fabscan import FABSCAN, FABSCAN_OFF_BOARD, fabscan_frames
 from tests.helpers.stripe_scores import (
     AMPLITUDES_DN,
     NARROW_PX,
@@ -139,7 +139,7 @@ def _fabscan_residual() -> list[Figure]:
     frames = [f for f in fabscan_frames() if f[0] != FABSCAN_OFF_BOARD]
     figures = []
     for method in METHODS:
-        settings = StripeSettings(method=method, **FABSCAN_SETTINGS)
+        settings = StripeSettings(method=method)
         rms = [
             curve_residual(extract_stripe(image, None, settings=settings), rows)[0]
             for _, image, rows in frames

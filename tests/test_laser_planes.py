@@ -49,11 +49,11 @@ def test_every_view_shows_the_board_and_its_detected_pose_is_close(session):
 
 
 def test_stripe_points_lie_on_the_laser_plane_and_on_the_board(session):
-    """With the true board poses. Measured: 4,786 points on the board, median 0.06 mm from
-    their laser's plane and 79 % within 0.5 mm: the rest are where a stripe runs along a
+    """With the true board poses. Measured: 7,729 points on the board, median 0.02 mm from
+    their laser's plane and 86 % within 0.5 mm: the rest are where a stripe runs along a
     boundary between columns of squares, whose black and white pull its centre sideways (by
-    up to 5 mm here), and RANSAC leaves them out. Unfiltered, the 13,000 more points of the
-    stripe on the table 4 mm below, moved onto the board's plane, are 0.8 mm off (median)."""
+    up to 5 mm here), and RANSAC leaves them out. Unfiltered, the 15,300 more points of the
+    stripe on the table 4 mm below, moved onto the board's plane, are 0.6 mm off (median)."""
     rig, views = session
     x_min, x_max, y_min, y_max = board_extent_mm(SIM_BOARD)
     on_board, unfiltered = [], []
@@ -75,7 +75,7 @@ def test_stripe_points_lie_on_the_laser_plane_and_on_the_board(session):
     on_board, unfiltered = np.abs(np.concatenate(on_board)), np.abs(np.concatenate(unfiltered))
     assert len(on_board) > 4000
     assert np.median(on_board) < 0.1 and np.mean(on_board < 0.5) > 0.75
-    assert len(unfiltered) > 3 * len(on_board) and np.median(unfiltered) > 0.5
+    assert len(unfiltered) - len(on_board) > 10_000 and np.median(unfiltered) > 0.5
 
 
 @pytest.mark.parametrize("true_pose", [True, False], ids=["true board pose", "detected pose"])

@@ -23,14 +23,15 @@ from stripescan.triangulation.stripes import (
     REJECT_OK,
     REJECT_PARTLY_LIT,
     REJECT_SATURATED,
+    REJECT_TOO_WIDE,
     StripeSettings,
     extract_stripe,
     noise_sigma,
+    steger_sigma_px,
 )
 from tests.conftest import SESSIONS
 from tests.helpers.fabscan import (
     FABSCAN_OFF_BOARD,
-    FABSCAN_SETTINGS,
     fabscan_frames,
     needs_fabscan,
 )
@@ -49,9 +50,16 @@ from tests.helpers.synthetic_stripes import render_stripe, sweep_frames
 # --- synthetic stripes ------------------------------------------------------------------------
 
 
-def expected_valid(method: str, height: int = 200) -> float:
-    """The valid fraction of a clean sweep frame: Steger's kernel leaves out 5 rows at each end."""
-    return 1.0 - 10 / height if method == "steger" else 1.0
+def expected_valid(method: str, sigmas: tuple[float, ...], height: int = 200) -> float:
+    """The valid fraction of clean sweep frames of these stripe sigmas (px, one frame per sigma
+    and amplitude): all rows, but Steger's kernel leaves out its radius at each end, three of
+    its sigmas, which follow the stripe's width."""
+    if method != "steger":
+        return 1.0
+    settings = StripeSettings(method=method)
+    full_width = [2 * np.sqrt(2 * np.log(2)) * np.sqrt(s**2 + 1 / 12) for s in sigmas]
+    radius = [np.ceil(3 * steger_sigma_px(w, settings)) for w in full_width]
+    return float(np.mean([1.0 - 2 * r / height for r in radius]))
 
 
 @pytest.mark.parametrize(("method", "rms"), [("com", 0.02), ("gaussian", 0.02), ("steger", 0.012)])
@@ -61,7 +69,7 @@ def test_noiseless_stripes_are_found_to_the_quantisation(method, rms):
     errors, valid = sweep_errors(
         sweep_frames(NARROW_PX + WIDE_PX, AMPLITUDES_DN, None), StripeSettings(method=method)
     )
-    assert valid == expected_valid(method)
+    assert valid == pytest.approx(expected_valid(method, NARROW_PX + WIDE_PX))
     assert np.sqrt(np.mean(errors**2)) < rms
     assert abs(np.mean(errors)) < 0.002
 
@@ -80,7 +88,7 @@ def test_moderate_noise_sweep_is_within_bound(method, sigmas, bound):
     errors, valid = sweep_errors(
         sweep_frames(sigmas, AMPLITUDES_DN, MODERATE_SNR, seed=7), StripeSettings(method=method)
     )
-    assert valid == expected_valid(method)
+    assert valid == pytest.approx(expected_valid(method, sigmas))
     assert np.sqrt(np.mean(errors**2)) < bound
     assert abs(np.mean(errors)) < 0.01
 
@@ -127,7 +135,38 @@ def test_centres_move_with_the_stripe_and_follow_a_transpose(
     np.testing.assert_array_equal(across.pixels(), stripe.pixels()[:, ::-1])
 
 
-@pytest.mark.parametrize("sigma", [1.0, 2.0, 3.0])
+@pytest.mark.parametrize(("method", "bound"), [("gaussian", 0.04), ("steger", 0.04), ("com", 0.08)])
+def test_white_noise_of_5_dn_on_a_150_dn_stripe(method, bound):
+    """The requirement: the default method within 0.04 px RMS at noise sigma 5 DN in both
+    frames, peak 150 DN, stripe sigma 1.5 px, over sub-pixel offsets [0, 1). One line alone
+    cannot do better than about 0.06 px here (the Cramér-Rao bound of a Gaussian's centre);
+    the lines either side of it carry the rest. Measured 0.035 (gaussian), 0.028 (steger),
+    0.071 (com) px."""
+    errors = []
+    for seed in range(10):
+        frame = render_stripe(
+            (200, 48), 23.5 + 0.1 * seed, 1.5, 150.0, slope=1 / 200, noise_dn=5.0, seed=seed
+        )
+        stripe = extract_stripe(frame.laser, frame.ambient, settings=StripeSettings(method=method))
+        assert stripe.valid[6:-6].all()
+        errors.append(stripe.centre[stripe.valid] - frame.truth[stripe.valid])
+    assert np.sqrt(np.mean(np.concatenate(errors) ** 2)) < bound
+
+
+@pytest.mark.parametrize("sigma", [2.0, 4.0, 6.0])
+def test_wide_stripes_are_read_by_the_defaults(sigma):
+    """Stripes 5-14 px wide (FWHM) at SNR 40: the window and fit follow the width. Measured
+    0.021, 0.025 and 0.029 px over the three methods."""
+    errors = []
+    for method in METHODS:
+        frame = render_stripe((120, 96), 47.3, sigma, 150.0, slope=0.02, snr=40.0, seed=5)
+        stripe = extract_stripe(frame.laser, frame.ambient, settings=StripeSettings(method=method))
+        assert stripe.valid[20:-20].all(), method
+        errors.append(stripe.centre[stripe.valid] - frame.truth[stripe.valid])
+    assert np.sqrt(np.mean(np.concatenate(errors) ** 2)) < 0.05
+
+
+@pytest.mark.parametrize("sigma", [1.0, 2.0, 3.0, 6.0])
 def test_width_is_the_full_width_at_half_maximum(sigma):
     frame = render_stripe((100, 64), 31.2, sigma, 180, slope=0.01)
     stripe = extract_stripe(frame.laser, frame.ambient)
@@ -187,17 +226,32 @@ def test_the_dim_end_row_of_a_cut_stripe_is_dropped():
         assert stripe.valid[1:30].all() and not stripe.valid[31:].any()
 
 
-def test_a_saturated_plateau_is_rejected_in_the_raw_frame():
-    # 300 DN of stripe over 100 DN of ambient: the laser frame clips at 255 over a plateau,
-    # while the difference (at most 155 DN) does not
-    frame = render_stripe((40, 80), 40.2, 1.5, 300.0, background_dn=100.0)
-    assert frame.laser.max() == 255 and (frame.laser == 255).sum(axis=1).min() >= 2
-    stripe = extract_stripe(frame.laser, frame.ambient)
-    assert np.all(stripe.reason == REJECT_SATURATED)
-    # a single clipped pixel between unclipped neighbours still has a measurable centre
+@pytest.mark.parametrize(("method", "bound"), [("gaussian", 0.03), ("com", 0.03), ("steger", 0.03)])
+def test_a_clipped_core_is_located_and_flagged(method, bound):
+    """600 DN of stripe over 100 DN of ambient: the laser frame clips at 255 over a plateau of
+    3-5 px, while the difference (at most 155 DN) does not; every row is measured, its core
+    flagged, on sub-pixel offsets over the frame's height. Measured 0.001 (gaussian), 0.002
+    (com), 0.018 (steger) px."""
+    frame = render_stripe((100, 80), 40.2, 1.5, 600.0, background_dn=100.0, slope=0.01)
+    assert (frame.laser == 255).sum(axis=1).min() >= 3
+    stripe = extract_stripe(frame.laser, frame.ambient, settings=StripeSettings(method=method))
+    rows = slice(6, -6)  # clear of Steger's first and last rows
+    assert stripe.valid[rows].all() and stripe.clipped[rows].all()
+    errors = stripe.centre[rows] - frame.truth[rows]
+    assert np.sqrt(np.mean(errors**2)) < bound
+    # a single clipped pixel between unclipped neighbours is flagged and measured too
     narrow = render_stripe((40, 80), 40.0, 0.5, 300.0, background_dn=0.0)
     assert np.all((narrow.laser == 255).sum(axis=1) == 1)
-    assert extract_stripe(narrow.laser, narrow.ambient).valid.all()
+    single = extract_stripe(narrow.laser, narrow.ambient, settings=StripeSettings(method=method))
+    assert single.valid[rows].all() and single.clipped[rows].all()
+
+
+def test_a_clipped_core_without_unclipped_flanks_is_saturated():
+    """A plateau at 255 with hard edges has no sample that says where its peak was."""
+    laser = np.zeros((20, 60), np.uint8)
+    laser[:, 20:32] = 255
+    stripe = extract_stripe(laser, None)
+    assert np.all(stripe.reason == REJECT_SATURATED) and stripe.clipped.all()
 
 
 @pytest.mark.parametrize("method", METHODS)
@@ -212,19 +266,35 @@ def test_a_comparable_second_stripe_is_ambiguous(method):
     np.testing.assert_allclose(stripe.centre[6:-6], 40.3, atol=0.05)
 
 
+@pytest.mark.parametrize("method", METHODS)
+def test_a_shoulder_is_part_of_the_stripe_and_a_dip_makes_a_second(method):
+    """A real stripe 12 px wide with a shoulder at 60 % of its peak 8 px from it: no dip
+    between them, one stripe. The same bump 30 px away, with background between: two."""
+    settings = StripeSettings(method=method)
+    stripe = render_stripe((80, 120), 40.3, 5.0, 150.0)
+    rows = slice(20, -20)  # clear of the first and last rows of Steger's widened kernel
+    for gap, expected in ((8.0, REJECT_OK), (30.0, REJECT_AMBIGUOUS)):
+        bump = render_stripe((80, 120), 40.3 + gap, 2.0, 90.0, background_dn=0.0)
+        laser = cv2.add(stripe.laser, bump.laser)
+        found = extract_stripe(laser, stripe.ambient, settings=settings)
+        assert np.all(found.reason[rows] == expected), REJECT_NAMES[found.reason[40]]
+
+
 def test_a_stripe_along_the_scan_line_is_not_guessed():
-    """A horizontal stripe searched row by row: its rows are one long plateau."""
+    """A horizontal stripe searched row by row: its rows are one plateau as long as the row."""
     frame = render_stripe((64, 48), 24.3, 1.5, 150.0, snr=40.0, seed=4)
     laser, ambient = frame.laser.T.copy(), frame.ambient.T.copy()
     stripe = extract_stripe(laser, ambient, orientation="vertical")
     lit = laser.astype(int).max(axis=1) - ambient.max(axis=1) > 50
     assert lit.sum() >= 3
-    assert np.all(stripe.reason[lit] == REJECT_AMBIGUOUS)
+    assert np.all(stripe.reason[lit] == REJECT_TOO_WIDE)
     assert not stripe.valid.any()
 
 
-@pytest.mark.parametrize(("method", "margin"), [("gaussian", 1), ("com", 7), ("steger", 6)])
+@pytest.mark.parametrize(("method", "margin"), [("gaussian", 2), ("com", 7), ("steger", 6)])
 def test_a_peak_whose_support_leaves_the_image_is_a_bad_fit(method, margin):
+    """Within ``margin`` px of the edge the stripe does not fall to half its peak inside the
+    image (a sigma 1 px stripe), or the com window or Steger's kernel leaves it."""
     settings = StripeSettings(method=method)
     for column, fits in ((margin - 1.0, False), (margin + 0.2, True)):
         frame = render_stripe((30, 40), column, 1.0, 150.0)
@@ -331,7 +401,7 @@ def fabscan():
 
 @needs_fabscan
 def test_a_stripe_is_found_on_every_fabscan_laser_frame(fabscan):
-    settings = StripeSettings(**FABSCAN_SETTINGS)
+    settings = StripeSettings()
     for number, image, rows in fabscan:
         stripe = extract_stripe(image, None, settings=settings)
         if number == FABSCAN_OFF_BOARD:
@@ -352,7 +422,7 @@ def test_fabscan_centres_on_the_board_lie_on_a_smooth_curve(fabscan, method, med
     boundary between square columns, black and white alternate under it and pull its
     intensity centre from side to side by up to 3 px, which no intensity-based centre avoids
     (the worst frames)."""
-    settings = StripeSettings(method=method, **FABSCAN_SETTINGS)
+    settings = StripeSettings(method=method)
     rms, kept = [], []
     for number, image, rows in fabscan:
         if number != FABSCAN_OFF_BOARD:

@@ -2,47 +2,65 @@
 
 A vertical stripe (it runs down the image) gets one centre per image row, searched along the
 row; a horizontal one gets one per column (the image is transposed and searched the same way).
-Per line: the brightest pixel of the background-subtracted image, then a sub-pixel centre by
-the chosen method, or a rejection code. Positions are in px with the pixel-centre convention
-(pixel k's centre is k.0); intensities in DN.
+Per line: the brightest pixel of the background-subtracted image (inside the laser's image
+region, where one is given), the stripe's full width at half maximum measured there, and a
+sub-pixel centre by the chosen method, or a rejection code. Positions are in px with the
+pixel-centre convention (pixel k's centre is k.0); intensities in DN.
+
+The stripe sets its own scale: the width is measured on every line (between the interpolated
+half-maximum crossings of its profile), and the com window, the Gaussian fit's reach, Steger's
+smoothing and the ambiguity test all follow it, so a 2 px simulated stripe and a 14 px real
+one are read by the same defaults. The com and Gaussian methods read each line's profile
+smoothed along the stripe over ``line_smoothing`` lines either side (binomial weights), which
+averages the noise of neighbouring lines as Steger's two-dimensional smoothing does.
 
 Methods:
-- ``com``: centre of mass of the difference in ±``window_px`` around the peak pixel.
+- ``com``: centre of mass of the profile within max(``window_px``, one width) of the stripe's
+  middle (halfway between its half-maximum crossings).
 - ``gaussian``: the vertex of the log-parabola (a Gaussian profile) fitted by weighted least
-  squares to the samples within one stripe width (FWHM) of the peak pixel, each weighted by
-  its intensity squared. On a narrow stripe that is the peak and its two neighbours, and the
-  fit is the classic three-point formula; on a wide one every sample of the profile's core
-  counts, which keeps noise from swamping the centre.
+  squares to the samples within one width of the stripe's middle, each weighted by its
+  intensity squared, refitted once round the vertex's pixel when it lands more than half a
+  pixel away. On a narrow stripe that is the peak and its two neighbours, and the fit is the
+  classic three-point formula; on a wide one every sample of the profile's core counts.
 - ``steger``: Steger's ridge point. The gradient and Hessian of the Gaussian-smoothed difference
-  (``steger_sigma_px``) at a pixel give the ridge normal n (the Hessian's eigenvector of its most
-  negative eigenvalue) and the ridge's offset t = -(n·∇)/(nᵀHn) along it; the ridge line through
-  that point meets the scan line at u = x0 + t/n_x. It is evaluated at the peak pixel and its two
-  neighbours along the line, and the one the ridge passes closest to is kept (the ridge point
-  lies in that pixel, as in Steger's method), since the brightest raw pixel of a wide, noisy
-  stripe may be a pixel away from the smoothed maximum.
+  at a pixel give the ridge normal n (the Hessian's eigenvector of its most negative
+  eigenvalue) and the ridge's offset t = -(n·∇)/(nᵀHn) along it; the ridge line through that
+  point meets the scan line at u = x0 + t/n_x. It is evaluated at the stripe's middle pixel and
+  its two neighbours along the line, and the one the ridge passes closest to is kept (the ridge
+  point lies in that pixel, as in Steger's method). The smoothing is ``steger_sigma_px`` or,
+  for a wider stripe, the frame's median width across the stripe over 2√3 (Steger's condition
+  for a bar of that width to keep one ridge).
 
-Rejections, never guesses (``reason``, one uint8 code per line, in this order of precedence):
+A clipped core, where the raw frame is at or above ``saturation_dn`` (the frame's own level for
+grey images, the highest channel the intensity reads for colour ones), is a plateau with no
+peak: the line is sought round the plateau's middle, the Gaussian fit leaves the clipped
+samples out and fits the unclipped flanks, and the line is flagged (``Stripe.clipped``).
+
+Rejections, never guesses (``reason``, one uint8 code per line):
+``REJECT_OUTSIDE`` the line has no pixel inside the laser's image region;
 ``REJECT_NO_PEAK`` the brightest pixel does not exceed max(``threshold_sigma`` × the noise sigma,
 ``min_peak_dn``), nor the weak threshold max(``weak_threshold_sigma`` × sigma,
 ``weak_min_peak_dn``) on a line joined to one above the first through neighbouring lines whose
 centres lie within ``link_px`` of each other (hysteresis, as in Canny's edge tracing: a faint
 stretch of a stripe on a grazing surface is kept, an isolated noise peak is not);
-``REJECT_SATURATED`` the raw laser frame is at or above ``saturation_dn`` at the peak pixel and at
-a neighbour along the line (a clipped plateau has no measurable centre); ``REJECT_AMBIGUOUS`` the
-line's maximum outside ±``window_px`` of the peak is above the weak threshold and at least
-``ambiguity_ratio`` × the peak (a reflection or a second surface); ``REJECT_BAD_FIT`` the method's
-fit cannot be trusted: what it reads is not all inside the image (gaussian ±1 px, com
-±``window_px`` of the peak pixel; steger its kernel's radius, ceil(3 ``steger_sigma_px``), along
-and across the line, so also the first and last few lines), no maximum, or a vertex farther from
-the peak pixel than 1.5 px or half the stripe's width (gaussian), or no ridge (the Hessian has no
-negative eigenvalue) or a ridge point more than ``steger_max_offset_px`` from the peak pixel
-(steger).
+``REJECT_TOO_WIDE`` the stripe is wider than ``max_width_px`` at half maximum (a stripe running
+along the scan line, a lit surface, blooming);
+``REJECT_AMBIGUOUS`` beyond the stripe's half-maximum extent the line's profile reaches
+``ambiguity_ratio`` × the stripe's peak (and the weak threshold) with a dip to at most
+``dip_ratio`` × that value between them: a reflection or a second surface, not the stripe's own
+shoulder;
+``REJECT_SATURATED`` a clipped core without unclipped samples on both sides for the Gaussian fit;
+``REJECT_BAD_FIT`` the method's fit cannot be trusted: the stripe reaches the edge of the image
+or of the region before falling to half its peak, what the method reads is not all inside the
+image (gaussian ±1 px, com its window; steger its kernel's radius along and across the line, so
+also the first and last few lines), no maximum, or a vertex farther from the middle than 1.5 px
+or half the width (gaussian), or no ridge (the Hessian has no negative eigenvalue) or a ridge
+point more than max(``steger_max_offset_px``, half the width) from its pixel (steger);
 ``REJECT_PARTLY_LIT`` the end line of a run of joined lines whose peak is below ``end_falloff`` ×
 the peak of the line next to it: where a silhouette cuts the stripe, the first line past the
 cut is lit only by the blur of its neighbour, and its ray meets the laser plane in mid-air (on
 the Fig. 10 fixture these lines put 1-voxel halos round the obstacles and, through the cross
 check, took good points of the other camera with them).
-The com centre always lies inside its window, so it needs no offset limit.
 """
 
 from __future__ import annotations
@@ -54,22 +72,61 @@ from statistics import NormalDist
 
 import cv2
 import numpy as np
-from numba import njit
+
+from stripescan.triangulation.stripe_kernels import (
+    METHOD_COM,
+    METHOD_GAUSSIAN,
+    METHOD_STEGER,
+    REJECT_AMBIGUOUS,
+    REJECT_BAD_FIT,
+    REJECT_NO_PEAK,
+    REJECT_OK,
+    REJECT_OUTSIDE,
+    REJECT_PARTLY_LIT,
+    REJECT_SATURATED,
+    REJECT_TOO_WIDE,
+    fit_lines,
+    measure_lines,
+    trace_segments,
+)
 
 METHODS = ("com", "gaussian", "steger")
 ORIENTATIONS = ("vertical", "horizontal")
+_METHOD_CODES = {"com": METHOD_COM, "gaussian": METHOD_GAUSSIAN, "steger": METHOD_STEGER}
 
-REJECT_OK, REJECT_NO_PEAK, REJECT_SATURATED, REJECT_AMBIGUOUS, REJECT_BAD_FIT = 0, 1, 2, 3, 4
-REJECT_PARTLY_LIT = 5
-REJECT_NAMES = ("ok", "no peak", "saturated", "ambiguous", "bad fit", "partly lit stripe end")
+__all__ = [
+    "METHODS",
+    "ORIENTATIONS",
+    "REJECT_AMBIGUOUS",
+    "REJECT_BAD_FIT",
+    "REJECT_NAMES",
+    "REJECT_NO_PEAK",
+    "REJECT_OK",
+    "REJECT_OUTSIDE",
+    "REJECT_PARTLY_LIT",
+    "REJECT_SATURATED",
+    "REJECT_TOO_WIDE",
+    "Stripe",
+    "StripeSettings",
+    "extract_stripe",
+    "noise_sigma",
+    "steger_sigma_px",
+]
 
-# A Gaussian's full width at half maximum is its area over its peak times this.
-_FWHM_PER_AREA = 2.0 * math.sqrt(2.0 * math.log(2.0)) / math.sqrt(2.0 * math.pi)
-# ln of each DN value; 0 DN reads as 1 DN, the quantisation step, so that a neighbour that
-# rounded to zero still gives a finite (if coarse) fit rather than no fit at all.
-_LOG_DN = np.log(np.maximum(np.arange(256), 1.0))
+REJECT_NAMES = (
+    "ok",
+    "no peak",
+    "saturated",
+    "ambiguous",
+    "bad fit",
+    "partly lit stripe end",
+    "outside the laser's region",
+    "too wide",
+)
+
 _NOISE_SAMPLE = 2500  # pixels read for the noise: sigma to a few per cent, in microseconds
 _STANDARD_NORMAL = NormalDist()
+_STEGER_SIGMA_STEP_PX = 0.25  # Steger's adapted smoothing is rounded up to this, to reuse kernels
 
 
 @dataclass(frozen=True, eq=False)
@@ -80,16 +137,19 @@ class Stripe:
     ``line`` (L,) int: the scan line index, 0..L-1, every line of the image, valid or not.
     ``centre`` (L,) float64: position along the line (px, pixel k's centre is k.0), nan where not
     valid. ``peak`` (L,) float64: the brightest background-subtracted pixel of the line (DN),
-    for every line. ``width`` (L,) float64: the stripe's full width at half maximum across the
-    line (px), that of the Gaussian with the window's area and the peak; nan where the line is
-    dark. ``valid`` (L,) bool. ``reason`` (L,) uint8: a ``REJECT_*`` code, ``REJECT_OK`` where
-    valid. ``orientation``: "vertical" or "horizontal".
+    for every line, and ``peak_at`` (L,) int its position along the line (px). ``width`` (L,)
+    float64: the stripe's full width at half maximum along the line (px), nan where it was not
+    measured. ``clipped`` (L,) bool: the line's core is clipped in the raw frame (its centre
+    comes from the unclipped flanks). ``valid`` (L,) bool. ``reason`` (L,) uint8: a
+    ``REJECT_*`` code, ``REJECT_OK`` where valid. ``orientation``: "vertical" or "horizontal".
     """
 
     line: np.ndarray
     centre: np.ndarray
     peak: np.ndarray
+    peak_at: np.ndarray
     width: np.ndarray
+    clipped: np.ndarray
     valid: np.ndarray
     reason: np.ndarray
     orientation: str
@@ -106,13 +166,29 @@ class Stripe:
         """(N,) int scan line index of each valid centre, in the order of ``pixels()``."""
         return self.line[self.valid]
 
+    def rejected_pixels(self) -> tuple[np.ndarray, np.ndarray]:
+        """(M, 2) float64 image coordinates (px) of the rejected lines' brightest pixels where
+        a stripe was seen (every reason but no peak and outside the region), and (M,) their
+        ``REJECT_*`` codes."""
+        seen = ~self.valid & (self.reason != REJECT_NO_PEAK) & (self.reason != REJECT_OUTSIDE)
+        across = self.line[seen].astype(np.float64)
+        along = self.peak_at[seen].astype(np.float64)
+        if self.orientation == "vertical":
+            return np.column_stack((along, across)), self.reason[seen]
+        return np.column_stack((across, along)), self.reason[seen]
+
 
 @dataclass(frozen=True)
 class StripeSettings:
     """How stripe centres are found and when a line is rejected (px, DN)."""
 
     method: str = "gaussian"
-    window_px: int = 7  # half-width of the com window, the width measure and the ambiguity gap
+    window_px: int = 7  # the least half-width of the com window (px); a wider stripe widens it
+    max_width_px: float = 48.0  # a stripe wider than this at half maximum is no stripe (px)
+    line_smoothing: int = 2  # lines either side whose profiles com and gaussian average
+    # The Gaussian fit's samples lie within this many widths (FWHM) of the middle: the core,
+    # where a profile is most Gaussian; oblique surfaces and blooming skew its tails.
+    gaussian_reach: float = 0.6
     threshold_sigma: float = 6.0  # a peak must exceed this many noise sigmas of the difference
     min_peak_dn: float = 8.0  # and this absolute level (DN)
     # or these lower ones, on a line joined through its neighbours to one above the first
@@ -120,21 +196,30 @@ class StripeSettings:
     weak_min_peak_dn: float = 4.0
     link_px: float = 3.0  # farthest apart the centres of neighbouring lines of one stripe lie
     end_falloff: float = 0.7  # a stripe's end line below this × its neighbour's peak is dropped
-    ambiguity_ratio: float = 0.5  # a second peak outside the window at >= ratio * peak rejects
-    steger_sigma_px: float = 1.5  # Gaussian smoothing for Steger's gradient and Hessian (px)
-    steger_max_offset_px: float = 1.5  # farthest a Steger centre may lie from the peak pixel
-    saturation_dn: int = 255  # a raw laser-frame value at or above this is saturated (DN)
+    ambiguity_ratio: float = 0.5  # a second peak at >= ratio * the stripe's peak rejects...
+    dip_ratio: float = 0.5  # ...when the profile dips to <= ratio * its height between them
+    steger_sigma_px: float = 1.5  # least Gaussian smoothing for Steger's derivatives (px)
+    steger_max_offset_px: float = 1.5  # least reach of a Steger centre from its pixel (px)
+    saturation_dn: int = 255  # a raw laser-frame value at or above this is clipped (DN)
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, not {self.method!r}")
         if self.window_px < 1:
             raise ValueError(f"window_px must be at least 1, not {self.window_px}")
+        if not self.max_width_px >= 2.0:
+            raise ValueError(f"max_width_px must be at least 2, not {self.max_width_px}")
+        if not self.gaussian_reach > 0:
+            raise ValueError(f"gaussian_reach must be positive, not {self.gaussian_reach}")
+        if self.line_smoothing < 0:
+            raise ValueError(f"line_smoothing must be 0 or more, not {self.line_smoothing}")
         if not (
             self.weak_threshold_sigma <= self.threshold_sigma
             and self.weak_min_peak_dn <= self.min_peak_dn
         ):
             raise ValueError("the weak thresholds must not exceed threshold_sigma and min_peak_dn")
+        if not 0.0 < self.dip_ratio <= 1.0:
+            raise ValueError(f"dip_ratio must be in (0, 1], not {self.dip_ratio}")
         if not self.steger_sigma_px > 0:
             raise ValueError(f"steger_sigma_px must be positive, not {self.steger_sigma_px}")
 
@@ -145,12 +230,14 @@ def extract_stripe(
     *,
     orientation: str = "vertical",
     settings: StripeSettings = StripeSettings(),  # noqa: B008 - frozen, so a safe default
+    region: np.ndarray | None = None,
 ) -> Stripe:
     """The stripe of a uint8 H×W laser frame, its ambient frame (all lasers off) subtracted
     with saturation at zero; ``ambient=None`` takes the laser frame as the difference already.
 
     One centre per image row for a ``"vertical"`` stripe (L = H), per column for a
-    ``"horizontal"`` one (L = W).
+    ``"horizontal"`` one (L = W). ``region`` (H×W bool, image coordinates) is where the
+    laser's stripe may be; no centre is taken outside it.
     """
     if laser.ndim != 2 or laser.dtype != np.uint8:
         raise ValueError(f"laser frame must be uint8 H×W, not {laser.dtype} {laser.shape}")
@@ -158,12 +245,15 @@ def extract_stripe(
         raise ValueError(
             f"ambient frame must be uint8 {laser.shape}, not {ambient.dtype} {ambient.shape}"
         )
+    if region is not None and (region.shape != laser.shape or region.dtype != np.bool_):
+        raise ValueError(f"region must be bool {laser.shape}, not {region.dtype} {region.shape}")
     if orientation == "horizontal":
         laser = cv2.transpose(laser)
         ambient = None if ambient is None else cv2.transpose(ambient)
+        region = None if region is None else np.ascontiguousarray(region.T)
     elif orientation != "vertical":
         raise ValueError(f"orientation must be one of {ORIENTATIONS}, not {orientation!r}")
-    return Stripe(**_scan_rows(laser, ambient, settings), orientation=orientation)
+    return Stripe(**_scan_rows(laser, ambient, region, settings), orientation=orientation)
 
 
 def noise_sigma(difference: np.ndarray) -> float:
@@ -197,200 +287,136 @@ def _noise_step(size: int) -> int:
     return max(1, math.isqrt(size // _NOISE_SAMPLE))
 
 
-def _scan_rows(laser: np.ndarray, ambient: np.ndarray | None, settings: StripeSettings) -> dict:
+def _scan_rows(
+    laser: np.ndarray,
+    ambient: np.ndarray | None,
+    region: np.ndarray | None,
+    settings: StripeSettings,
+) -> dict:
     """The Stripe fields of a stripe searched along each row of the frames."""
-    height, width = laser.shape
-    half = settings.window_px
-    radius = _steger_radius(settings.steger_sigma_px) if settings.method == "steger" else 0
-    # Zero padding round the difference lets every window and patch be gathered without
-    # clipping indices; the windows are then zeroed in place to find the second peak.
-    pad = max(half, radius + 1)
-    buffer = np.zeros((height + 2 * pad, width + 2 * pad), np.uint8)
-    difference = buffer[pad : pad + height, pad : pad + width]
+    height = laser.shape[0]
     if ambient is None:
-        difference[...] = laser
+        difference = laser.copy()
         sigma = noise_sigma(difference)
     else:
-        cv2.subtract(laser, ambient, dst=difference)
+        difference = cv2.subtract(laser, ambient)
         step = _noise_step(laser.size)
         # ambient - laser, saturated, holds the noise's negative side, which no stripe reaches
         sigma = noise_sigma(cv2.subtract(ambient[::step, ::step], laser[::step, ::step]))
     threshold = max(settings.threshold_sigma * sigma, settings.min_peak_dn)
     weak = max(settings.weak_threshold_sigma * sigma, settings.weak_min_peak_dn)
+    reason = np.zeros(height, np.uint8)
+    if region is None:
+        region = np.zeros((0, 0), np.bool_)
+    else:
+        difference[~region] = 0
+        reason[~region.any(axis=1)] = REJECT_OUTSIDE
 
-    # Whole padded rows are contiguous, which numpy's argmax wants (it copies a strided view);
-    # the zero padding is never the maximum of a row that has a stripe.
-    lines = buffer[pad : pad + height]
-    column = lines.argmax(axis=1) - pad
-    rows = np.arange(height)
-    flat = buffer.reshape(-1)
-    at_peak = (rows + pad) * buffer.shape[1] + pad + column  # flat index into buffer
-    window_index = at_peak[:, None] + np.arange(-half, half + 1)
-    window = flat.take(window_index)
-    peak = window[:, half].astype(np.float64)
-    area = cv2.reduce(window, 1, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel()
-
-    with np.errstate(divide="ignore", invalid="ignore"):
-        stripe_width = _FWHM_PER_AREA * area / peak  # nan on a dark line: 0 / 0
-        if settings.method == "gaussian":
-            offset, fit_ok = _gaussian_offset(window, half, stripe_width)
-            reach = 1
-        elif settings.method == "com":
-            offset = (window @ np.arange(-half, half + 1.0)) / area
-            fit_ok = np.ones(height, bool)
-            reach = half
-        else:
-            offset, fit_ok = _steger_offset(buffer, at_peak, settings)
-            reach = radius + 1
-            fit_ok[:radius] = fit_ok[height - radius :] = False
-    # What the method reads must lie inside the image: the zero padding is no measurement.
-    fit_ok &= (column >= reach) & (column < width - reach)
-
-    flat[window_index] = 0
-    second = lines.max(axis=1)
-    ambiguous = (second >= settings.ambiguity_ratio * peak) & (second > weak)
-
-    reason = np.where(fit_ok, REJECT_OK, REJECT_BAD_FIT).astype(np.uint8)
-    reason[ambiguous] = REJECT_AMBIGUOUS
-    reason[_saturated(laser, column, settings.saturation_dn)] = REJECT_SATURATED
-    reason[peak <= weak] = REJECT_NO_PEAK
-    centre = column + offset
-    _trace_segments(centre, peak, reason, threshold, settings)
+    column = difference.argmax(axis=1)
+    peak = difference[np.arange(height), column].astype(np.float64)
+    smoothing = _binomial(settings.line_smoothing)
+    middle, width, clipped, run_start, run_stop = measure_lines(
+        difference,
+        laser,
+        column,
+        region,
+        settings.saturation_dn,
+        smoothing,
+        settings.max_width_px,
+        weak,
+        settings.ambiguity_ratio,
+        settings.dip_ratio,
+        reason,
+    )
+    if settings.method == "steger":
+        centre = _steger_centres(difference, middle, width, reason, settings)
+    else:
+        centre = fit_lines(
+            difference,
+            laser,
+            settings.saturation_dn,
+            smoothing,
+            _METHOD_CODES[settings.method],
+            settings.window_px,
+            settings.gaussian_reach,
+            settings.link_px,
+            middle,
+            width,
+            clipped,
+            run_start,
+            run_stop,
+            reason,
+        )
+    trace_segments(centre, peak, reason, threshold, settings.link_px, settings.end_falloff)
     valid = reason == REJECT_OK
     return {
-        "line": rows,
+        "line": np.arange(height),
         "centre": np.where(valid, centre, np.nan),
         "peak": peak,
-        "width": stripe_width,
+        "peak_at": column,
+        "width": width,
+        "clipped": clipped,
         "valid": valid,
         "reason": reason,
     }
 
 
-def _trace_segments(
-    centre: np.ndarray,
-    peak: np.ndarray,
+@lru_cache(maxsize=8)
+def _binomial(half: int) -> np.ndarray:
+    """The 2 half + 1 binomial weights (a Gaussian of sigma sqrt(half / 2) lines), summing to 1."""
+    weights = np.array([math.comb(2 * half, k) for k in range(2 * half + 1)], np.float64)
+    return weights / weights.sum()
+
+
+def steger_sigma_px(across_width_px: float, settings: StripeSettings) -> float:
+    """Steger's smoothing (px) for a stripe ``across_width_px`` wide (FWHM, across the stripe):
+    ``settings.steger_sigma_px``, or width / 2√3 where that is more (rounded up to a quarter
+    pixel), the least that keeps a bar-shaped profile of that width one ridge."""
+    wanted = across_width_px / (2.0 * math.sqrt(3.0))
+    step = _STEGER_SIGMA_STEP_PX
+    return max(settings.steger_sigma_px, step * math.ceil(wanted / step))
+
+
+def _steger_centres(
+    difference: np.ndarray,
+    middle: np.ndarray,
+    width: np.ndarray,
     reason: np.ndarray,
-    threshold: float,
     settings: StripeSettings,
-) -> None:
-    """Hysteresis along the stripe and the trimming of its partly lit ends, on ``reason`` in
-    place. A segment is a run of neighbouring lines, each accepted so far, whose centres lie
-    within ``link_px``; one with no line above ``threshold`` is noise (REJECT_NO_PEAK). At
-    each end of a segment the last line is dropped (REJECT_PARTLY_LIT) when its peak is below
-    ``end_falloff`` × the next line's: that line's pixels lie where a silhouette cuts the
-    stripe, lit only by the blur of the line beside it, so its ray meets no lit surface."""
-    _trace_compiled(centre, peak, reason, threshold, settings.link_px, settings.end_falloff)
-
-
-# One pass along the lines, compiled: as numpy array operations on 480 lines it cost 90 µs a
-# frame, a fifth of the whole extraction; this costs about 2 µs.
-@njit(cache=True)
-def _trace_compiled(
-    centre: np.ndarray,
-    peak: np.ndarray,
-    reason: np.ndarray,
-    threshold: float,
-    link_px: float,
-    end_falloff: float,
-) -> None:
-    n = len(reason)
-    start = 0
-    while start < n:
-        if reason[start] != REJECT_OK:
-            start += 1
-            continue
-        stop = start + 1  # the segment is lines start … stop-1
-        while (
-            stop < n
-            and reason[stop] == REJECT_OK
-            and abs(centre[stop] - centre[stop - 1]) <= link_px
-        ):
-            stop += 1
-        strong = False
-        for line in range(start, stop):
-            strong = strong or peak[line] > threshold
-        if not strong:
-            reason[start:stop] = REJECT_NO_PEAK
-        elif stop - start > 1:
-            if peak[start] < end_falloff * peak[start + 1]:
-                reason[start] = REJECT_PARTLY_LIT
-            if peak[stop - 1] < end_falloff * peak[stop - 2]:
-                reason[stop - 1] = REJECT_PARTLY_LIT
-        start = stop
-
-
-def _saturated(laser: np.ndarray, column: np.ndarray, saturation_dn: int) -> np.ndarray:
-    """Rows whose raw laser value is saturated at the peak column and a neighbour of it."""
-    height, width = laser.shape
-    raw = laser.reshape(-1)
-    # mode="clip" guards the image's ends (and a dark row's column, -pad); a neighbour off the
-    # row's end is masked out
-    at_peak = np.arange(0, height * width, width) + column
-    hot = raw.take(at_peak, mode="clip") >= saturation_dn
-    if not hot.any():  # the usual case, and the neighbours need not be read
-        return hot
-    left = (raw.take(at_peak - 1, mode="clip") >= saturation_dn) & (column > 0)
-    right = (raw.take(at_peak + 1, mode="clip") >= saturation_dn) & (column < width - 1)
-    return hot & (left | right)
-
-
-@njit(cache=True)
-def _gaussian_offset(
-    window: np.ndarray, half: int, width_px: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """Offset (px) from the window's middle of the log-parabola fitted to the (L, 2 half + 1)
-    uint8 window's samples within one stripe width (L,) px of the middle, and whether the fit
-    is trusted: a maximum, within 1.5 px or half the stripe's width of the middle.
-
-    Weighted least squares of log I = a + b x + c x² with weights I²: the logarithm's noise is
-    about sigma / I, so bright samples count most and the dim tails and background hardly at
-    all; the vertex is -b / 2c. Solved by centring on the weighted means of x and x², which
-    leaves a 2×2 system whose determinant cancels from the vertex. Compiled, one line at a
-    time: as whole-array products over the (L, 15) window it took a quarter of the frame's time.
-    """
-    lines = window.shape[0]
-    offset = np.full(lines, np.nan)
-    trusted = np.zeros(lines, np.bool_)
-    for line in range(lines):
-        width = width_px[line]
-        reach2 = width * width if width > 1.0 else 1.0  # a dark line's nan width gives 1
-        s0 = s1 = s2 = s3 = s4 = y0 = y1 = y2 = 0.0
-        for k in range(2 * half + 1):
-            x = float(k - half)
-            if x * x > reach2:  # noise farther out than a full width is not the profile's
-                continue
-            value = window[line, k]
-            weight = float(value) * float(value)
-            log_value = _LOG_DN[value]
-            s0 += weight
-            s1 += weight * x
-            s2 += weight * x * x
-            s3 += weight * x * x * x
-            s4 += weight * x * x * x * x
-            y0 += weight * log_value
-            y1 += weight * log_value * x
-            y2 += weight * log_value * x * x
-        if s0 == 0.0:
-            continue
-        mean1, mean2 = s1 / s0, s2 / s0
-        a11, a12, a22 = s2 - s1 * mean1, s3 - s2 * mean1, s4 - s2 * mean2
-        b1, b2 = y1 - y0 * mean1, y2 - y0 * mean2
-        curvature = a11 * b2 - a12 * b1  # c times the 2×2 determinant, which is positive
-        if curvature == 0.0:
-            continue
-        offset[line] = (a12 * b2 - a22 * b1) / (2.0 * curvature)
-        reach = 0.5 * width if 0.5 * width > 1.5 else 1.5
-        trusted[line] = curvature < 0.0 and abs(offset[line]) <= reach
-    return offset, trusted
+) -> np.ndarray:
+    """Steger's centre (px) on each line still accepted, round its middle's pixel; lines
+    whose ridge is missing, too far, or whose kernel leaves the image get REJECT_BAD_FIT in
+    ``reason``. The smoothing follows the frame's median width across the stripe."""
+    height, columns = difference.shape
+    ok = reason == REJECT_OK
+    anchor = np.where(ok, np.floor(np.nan_to_num(middle) + 0.5), 0).astype(np.int64)
+    sigma = settings.steger_sigma_px
+    if np.count_nonzero(ok) >= 2:
+        # Across the stripe, a row's width shrinks by the stripe's slope (px per row).
+        lines = np.flatnonzero(ok)
+        slope = np.abs(np.diff(middle[lines]) / np.diff(lines))
+        across = width[lines[1:]] / np.hypot(1.0, slope)
+        sigma = steger_sigma_px(float(np.median(across)), settings)
+    bank, radius = _steger_bank(sigma)
+    pad = radius + 1
+    buffer = np.zeros((height + 2 * pad, columns + 2 * pad), np.uint8)
+    buffer[pad : pad + height, pad : pad + columns] = difference
+    at_peak = (np.arange(height) + pad) * buffer.shape[1] + pad + anchor
+    offset, usable = _steger_offset(buffer, at_peak, bank, radius)
+    reach = np.maximum(settings.steger_max_offset_px, 0.5 * np.nan_to_num(width))
+    inside = (anchor >= pad) & (anchor < columns - pad)
+    inside[:radius] = inside[height - radius :] = False
+    fits = usable & (np.abs(offset) <= reach) & inside
+    reason[ok & ~fits] = REJECT_BAD_FIT
+    return anchor + offset
 
 
 def _steger_offset(
-    buffer: np.ndarray, at_peak: np.ndarray, settings: StripeSettings
+    buffer: np.ndarray, at_peak: np.ndarray, bank: np.ndarray, radius: int
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Offset (px) along each row from the peak pixel to where Steger's ridge crosses the row,
-    and whether it is a ridge within ``steger_max_offset_px``."""
-    bank, radius = _steger_bank(settings.steger_sigma_px)
+    """Offset (px) along each row from the anchor pixel (flat index ``at_peak`` into the
+    zero-padded ``buffer``) to where Steger's ridge crosses the row, and whether it is a ridge;
+    ``bank`` and ``radius`` are :func:`_steger_bank`'s."""
     stride = buffer.shape[1]
     patch_offsets = (
         np.arange(-radius, radius + 1)[:, None] * stride + np.arange(-radius - 1, radius + 2)
@@ -402,12 +428,13 @@ def _steger_offset(
     theta = 0.5 * np.arctan2(2.0 * gxy, gxx - gyy)
     nx, ny = -np.sin(theta), np.cos(theta)
     curvature = 0.5 * (gxx + gyy) - np.hypot(0.5 * (gxx - gyy), gxy)  # = nᵀHn
-    along = -(nx * gx + ny * gy) / (curvature * nx)
+    with np.errstate(divide="ignore", invalid="ignore"):  # no ridge: curvature * nx is 0
+        along = -(nx * gx + ny * gy) / (curvature * nx)
     usable = (curvature < 0) & np.isfinite(along)
     best = np.argmin(np.where(usable, np.abs(along), np.inf), axis=1)
     rows = np.arange(len(at_peak))
     offset = (best - 1) + along[rows, best].astype(np.float64)
-    return offset, usable[rows, best] & (np.abs(offset) <= settings.steger_max_offset_px)
+    return offset, usable[rows, best]
 
 
 def _steger_radius(sigma_px: float) -> int:

@@ -14,16 +14,12 @@ from stripescan.calibration.camera_model import CameraModel
 from stripescan.calibration.laser_planes import PlaneView
 from stripescan.calibration.rig_calibration import LaserPlane
 from stripescan.calibration.targets import Board, board_pose, detect
-from stripescan.triangulation.stripes import StripeSettings
 from tests.conftest import SHARED_DATA
 from tests.helpers.calibration_views import stripe_pixels
 
 FABSCAN = SHARED_DATA / "fabscanpi_laserplanes"
 FABSCAN_PATTERNS = range(67, 116, 3)  # each followed by laser 0 (+1) and laser 1 (+2)
 FABSCAN_OFF_BOARD = 68  # laser 0 misses the board: only a few rows above and below it are lit
-# The FabScanPi stripes are 7-25 px wide (FWHM): the window must hold one, and Steger's
-# smoothing is widened towards their sigma.
-FABSCAN_SETTINGS = {"window_px": 20, "steger_sigma_px": 3.0}
 needs_fabscan = pytest.mark.skipif(
     not FABSCAN.is_dir(), reason=f"real FabScanPi frames not found at {FABSCAN}"
 )
@@ -89,8 +85,7 @@ def fabscan_camera() -> tuple[CameraModel, LaserPlane]:
 
 def load_fabscan_views() -> dict[int, list[PlaneView]]:
     """Per laser, a PlaneView for each FabScanPi pattern frame, with its detected board pose and
-    its stripe found with the settings for the scanner's wide red stripes."""
-    settings = StripeSettings(**FABSCAN_SETTINGS)
+    its stripe found with the default settings."""
     camera, _ = fabscan_camera()
     views: dict[int, list[PlaneView]] = {0: [], 1: []}
     for number in FABSCAN_PATTERNS:
@@ -106,7 +101,7 @@ def load_fabscan_views() -> dict[int, list[PlaneView]]:
                     T_sensor_cam=np.eye(4),  # the scanner's planes are in its camera's frame
                     T_cam_board=T_cam_board,
                     pixels=stripe_pixels(
-                        red_laser_difference(fabscan_image(number + 1 + laser)), None, settings
+                        red_laser_difference(fabscan_image(number + 1 + laser)), None
                     ),
                 )
             )

@@ -5,8 +5,8 @@ DN above the background), integrated over each pixel: exactly (with erf) along t
 eight sub-rows, placed symmetrically, down it. Its true centre on row v is therefore
 ``centre_px + slope * v`` (px, pixel k's centre is k.0). Noise is Gaussian with a Poisson-like
 variance, gain × value + read², the gain chosen so that the laser frame's noise at the
-stripe's peak is ``amplitude_dn / snr``; the ambient frame gets the same noise model. Frames are
-rounded and clipped to uint8.
+stripe's peak is ``amplitude_dn / snr``; the ambient frame gets the same noise model. Or the
+noise is white of a fixed ``noise_dn`` in both frames. Frames are rounded and clipped to uint8.
 """
 
 from __future__ import annotations
@@ -38,10 +38,12 @@ def render_stripe(
     background_dn: float = 10.0,
     snr: float | None = None,
     read_noise_dn: float = 0.5,
+    noise_dn: float | None = None,
     seed: int = 0,
 ) -> SyntheticStripe:
-    """A stripe running down an H×W frame, ``slope`` px of column per row; ``snr`` None is
-    noiseless. ``sigma_px`` is across the line, so a row sees sigma × sqrt(1 + slope²)."""
+    """A stripe running down an H×W frame, ``slope`` px of column per row; ``snr`` and
+    ``noise_dn`` None is noiseless. ``sigma_px`` is across the line, so a row sees
+    sigma × sqrt(1 + slope²)."""
     height, width = shape
     truth = centre_px + slope * np.arange(height)
     sigma_row = sigma_px * np.hypot(1.0, slope)
@@ -53,6 +55,10 @@ def render_stripe(
 
     laser = background_dn + signal
     ambient = np.full(shape, float(background_dn))
+    if noise_dn is not None:
+        rng = np.random.default_rng(seed)
+        for frame in (laser, ambient):
+            frame += noise_dn * rng.standard_normal(shape)
     if snr is not None:
         rng = np.random.default_rng(seed)
         gain = max((amplitude_dn / snr) ** 2 - read_noise_dn**2, 0.0) / (
