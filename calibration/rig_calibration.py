@@ -17,15 +17,23 @@ in the suite's other pose forms, ``stripescan.utils.yaml_fields``)::
     - id: 0
       normal: [nx, ny, nz]       # unit, in the sensor frame
       offset_mm: 12.5            # the plane is {x : normal . x = offset_mm}
+      intensity: red             # optional (grey): how a colour frame gives the stripe
+      regions:                   # optional: where in each camera's image the stripe can be
+        cam0: {polygon: [[u, v], [u, v], [u, v]]}
     T_flange_sensor: {position_mm: [x, y, z], quaternion_xyzw: [qx, qy, qz, qw]}
+
+``intensity`` and ``regions`` are ``calibration.laser_imaging``'s; a file that has them is
+format version 2, one without them version 1, and both are read.
 """
 
 from __future__ import annotations
 
 import os
 import re
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import dataclass, field
 from pathlib import Path
+from types import MappingProxyType
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -42,8 +50,17 @@ from stripescan.utils.yaml_text import write_yaml
 
 from .camera_info import read_camera_info, write_camera_info
 from .camera_model import CameraModel
+from .laser_imaging import (
+    HalfPlaneRegion,
+    ImageRegion,
+    Intensity,
+    PolygonRegion,
+    read_intensity,
+    read_region,
+)
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+_PLAIN_FORMAT_VERSION = 1  # the version of a file without intensities or regions
 STRIPE_ORIENTATIONS = ("vertical", "horizontal")
 
 # save_rig_calibration writes each camera to "<name>.yaml" beside rig.yaml, so a name must be a
@@ -51,6 +68,7 @@ STRIPE_ORIENTATIONS = ("vertical", "horizontal")
 _FILE_SAFE_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]*")
 _FILE_SAFE_EXPECTED = "a name usable in file names (letters, digits, _ . -; not first . or -)"
 _TOP_KEYS = ("format_version", "name", "cameras", "lasers", "T_flange_sensor", "stripe_orientation")
+_LASER_KEYS = ("id", "normal", "offset_mm", "intensity", "regions")
 
 
 def _frozen_transform(field: str, T: ArrayLike) -> np.ndarray:
@@ -66,11 +84,18 @@ def _frozen_transform(field: str, T: ArrayLike) -> np.ndarray:
 class LaserPlane:
     """The light plane of one laser line diode: {x : normal · x = offset_mm}, x in the sensor
     frame in mm. ``normal`` is a unit (3,) vector (stored as a read-only float64 copy); ``id``
-    is the diode's number on the laser board, >= 0 (-1 means all lasers off elsewhere)."""
+    is the diode's number on the laser board, >= 0 (-1 means all lasers off elsewhere).
+
+    How its stripe shows in the images: ``intensity``, the grey level a colour frame gives
+    it, and ``regions``, camera name → the image region outside which its stripe cannot be
+    (a camera without one is searched whole); stored as a read-only mapping.
+    """
 
     id: int
     normal: np.ndarray
     offset_mm: float
+    intensity: Intensity = field(default_factory=Intensity)
+    regions: Mapping[str, ImageRegion] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if not is_int(self.id) or self.id < 0:
@@ -85,6 +110,14 @@ class LaserPlane:
             )
         if not is_finite_real(self.offset_mm):
             raise FieldError("offset_mm", "a finite number", self.offset_mm)
+        if not isinstance(self.intensity, Intensity):
+            raise FieldError("intensity", "an Intensity", repr(self.intensity))
+        for camera, region in self.regions.items():
+            if not isinstance(camera, str) or not isinstance(
+                region, PolygonRegion | HalfPlaneRegion
+            ):
+                raise FieldError(f"regions.{camera}", "an image region", repr(region))
+        object.__setattr__(self, "regions", MappingProxyType(dict(self.regions)))
         normal.flags.writeable = False
         object.__setattr__(self, "id", int(self.id))
         object.__setattr__(self, "normal", normal)
@@ -145,6 +178,10 @@ class RigCalibration:
         for k, laser_id in enumerate(ids):
             if laser_id in ids[:k]:
                 raise FieldError(f"lasers[{k}].id", "an id no other laser has", laser_id)
+            for camera in lasers[k].regions:
+                if camera not in names:
+                    expected = f"a camera of the rig ({', '.join(names)})"
+                    raise FieldError(f"lasers[{k}].regions.{camera}", expected, camera)
         if self.stripe_orientation not in STRIPE_ORIENTATIONS:
             raise FieldError(
                 "stripe_orientation",
@@ -197,7 +234,7 @@ def load_rig_calibration(path: str | os.PathLike[str]) -> RigCalibration:
     """
     path = Path(path)
     top = FieldReader.load(path, _TOP_KEYS)
-    top.format_version(FORMAT_VERSION)
+    top.format_version(FORMAT_VERSION, oldest=_PLAIN_FORMAT_VERSION)
     cameras = [
         _read_camera(item, path.parent)
         for item in top.items("cameras", ("name", "camera_info", "T_sensor_cam"))
@@ -209,8 +246,10 @@ def load_rig_calibration(path: str | os.PathLike[str]) -> RigCalibration:
             id=item.integer("id"),
             normal=item.numbers("normal", (3,)),
             offset_mm=item.number("offset_mm"),
+            intensity=read_intensity(item, "intensity"),
+            regions=_read_regions(item),
         )
-        for item in top.items("lasers", ("id", "normal", "offset_mm"))
+        for item in top.items("lasers", _LASER_KEYS)
     ]
     return top.build(
         None,
@@ -222,6 +261,14 @@ def load_rig_calibration(path: str | os.PathLike[str]) -> RigCalibration:
         T_flange_sensor=top.pose("T_flange_sensor"),
         stripe_orientation=top.text("stripe_orientation", default="vertical"),
     )
+
+
+def _read_regions(item: FieldReader) -> dict[str, ImageRegion]:
+    """A laser's ``regions``: camera name → region (none when absent)."""
+    if not item.has("regions"):
+        return {}
+    regions = item.child("regions")
+    return {str(camera): read_region(regions.child(camera)) for camera in regions.data}
 
 
 def _pose_node(T: np.ndarray) -> dict[str, list[float]]:
@@ -245,22 +292,28 @@ def save_rig_calibration(rig: RigCalibration, path: str | os.PathLike[str]) -> N
     path.parent.mkdir(parents=True, exist_ok=True)
     for camera, file_name in zip(rig.cameras, file_names, strict=True):
         write_camera_info(camera, path.parent / file_name)
+    lasers = []
+    for laser in rig.lasers:
+        node: dict = {
+            "id": laser.id,
+            "normal": [float(v) for v in laser.normal],
+            "offset_mm": laser.offset_mm,
+        }
+        if laser.intensity != Intensity():
+            node["intensity"] = laser.intensity.to_yaml()
+        if laser.regions:
+            node["regions"] = {name: region.to_yaml() for name, region in laser.regions.items()}
+        lasers.append(node)
+    plain = all(set(node) == {"id", "normal", "offset_mm"} for node in lasers)
     document = {
-        "format_version": FORMAT_VERSION,
+        "format_version": _PLAIN_FORMAT_VERSION if plain else FORMAT_VERSION,
         "name": rig.name,
         "stripe_orientation": rig.stripe_orientation,
         "cameras": [
             {"name": camera.name, "camera_info": file_name, "T_sensor_cam": _pose_node(T)}
             for camera, file_name, T in zip(rig.cameras, file_names, rig.T_sensor_cam, strict=True)
         ],
-        "lasers": [
-            {
-                "id": laser.id,
-                "normal": [float(v) for v in laser.normal],
-                "offset_mm": laser.offset_mm,
-            }
-            for laser in rig.lasers
-        ],
+        "lasers": lasers,
         "T_flange_sensor": _pose_node(rig.T_flange_sensor),
     }
     write_yaml(path, document)

@@ -318,7 +318,7 @@ BAD_FILES = {
         "missing",
     ),
     "missing laser key": (delete_field("lasers[0].offset_mm"), "lasers[0].offset_mm", "missing"),
-    "format version": (set_field("format_version", 2), "format_version", "expected 1, got 2"),
+    "format version": (set_field("format_version", 3), "format_version", "expected 1 to 2, got 3"),
     "absolute camera_info": (
         set_field("cameras[0].camera_info", "/etc/cam0.yaml"),
         "cameras[0].camera_info",

@@ -282,7 +282,7 @@ def test_a_shoulder_is_part_of_the_stripe_and_a_dip_makes_a_second(method):
 
 def test_a_stripe_along_the_scan_line_is_not_guessed():
     """A horizontal stripe searched row by row: its rows are one plateau as long as the row."""
-    frame = render_stripe((64, 48), 24.3, 1.5, 150.0, snr=40.0, seed=4)
+    frame = render_stripe((240, 48), 24.3, 1.5, 150.0, snr=40.0, seed=4)
     laser, ambient = frame.laser.T.copy(), frame.ambient.T.copy()
     stripe = extract_stripe(laser, ambient, orientation="vertical")
     lit = laser.astype(int).max(axis=1) - ambient.max(axis=1) > 50

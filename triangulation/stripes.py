@@ -73,6 +73,7 @@ from statistics import NormalDist
 import cv2
 import numpy as np
 
+from stripescan.calibration.laser_imaging import Intensity
 from stripescan.triangulation.stripe_kernels import (
     METHOD_COM,
     METHOD_GAUSSIAN,
@@ -184,7 +185,7 @@ class StripeSettings:
 
     method: str = "gaussian"
     window_px: int = 7  # the least half-width of the com window (px); a wider stripe widens it
-    max_width_px: float = 48.0  # a stripe wider than this at half maximum is no stripe (px)
+    max_width_px: float = 96.0  # a stripe wider than this at half maximum is no stripe (px)
     line_smoothing: int = 2  # lines either side whose profiles com and gaussian average
     # The Gaussian fit's samples lie within this many widths (FWHM) of the middle: the core,
     # where a profile is most Gaussian; oblique surfaces and blooming skew its tails.
@@ -231,29 +232,30 @@ def extract_stripe(
     orientation: str = "vertical",
     settings: StripeSettings = StripeSettings(),  # noqa: B008 - frozen, so a safe default
     region: np.ndarray | None = None,
+    intensity: Intensity = Intensity(),  # noqa: B008 - frozen, so a safe default
 ) -> Stripe:
-    """The stripe of a uint8 H×W laser frame, its ambient frame (all lasers off) subtracted
-    with saturation at zero; ``ambient=None`` takes the laser frame as the difference already.
+    """The stripe of a uint8 laser frame, its ambient frame (all lasers off) subtracted with
+    saturation at zero; ``ambient=None`` takes the laser frame as the difference already.
 
-    One centre per image row for a ``"vertical"`` stripe (L = H), per column for a
+    Frames are H×W grey or H×W×3 colour (B, G, R), whose ``intensity`` gives the laser's grey
+    level. One centre per image row for a ``"vertical"`` stripe (L = H), per column for a
     ``"horizontal"`` one (L = W). ``region`` (H×W bool, image coordinates) is where the
     laser's stripe may be; no centre is taken outside it.
     """
-    if laser.ndim != 2 or laser.dtype != np.uint8:
-        raise ValueError(f"laser frame must be uint8 H×W, not {laser.dtype} {laser.shape}")
-    if ambient is not None and (ambient.shape != laser.shape or ambient.dtype != np.uint8):
-        raise ValueError(
-            f"ambient frame must be uint8 {laser.shape}, not {ambient.dtype} {ambient.shape}"
-        )
+    laser, clip = intensity.of(laser)
+    if ambient is not None:
+        if ambient.shape[:2] != laser.shape:
+            raise ValueError(f"ambient frame must be {laser.shape} (H×W), not {ambient.shape}")
+        ambient, _ = intensity.of(ambient)
     if region is not None and (region.shape != laser.shape or region.dtype != np.bool_):
         raise ValueError(f"region must be bool {laser.shape}, not {region.dtype} {region.shape}")
     if orientation == "horizontal":
-        laser = cv2.transpose(laser)
+        laser, clip = cv2.transpose(laser), cv2.transpose(clip)
         ambient = None if ambient is None else cv2.transpose(ambient)
         region = None if region is None else np.ascontiguousarray(region.T)
     elif orientation != "vertical":
         raise ValueError(f"orientation must be one of {ORIENTATIONS}, not {orientation!r}")
-    return Stripe(**_scan_rows(laser, ambient, region, settings), orientation=orientation)
+    return Stripe(**_scan_rows(laser, clip, ambient, region, settings), orientation=orientation)
 
 
 def noise_sigma(difference: np.ndarray) -> float:
@@ -289,11 +291,13 @@ def _noise_step(size: int) -> int:
 
 def _scan_rows(
     laser: np.ndarray,
+    clip: np.ndarray,
     ambient: np.ndarray | None,
     region: np.ndarray | None,
     settings: StripeSettings,
 ) -> dict:
-    """The Stripe fields of a stripe searched along each row of the frames."""
+    """The Stripe fields of a stripe searched along each row of the grey frames; ``clip`` is
+    the frame clipping is read in."""
     height = laser.shape[0]
     if ambient is None:
         difference = laser.copy()
@@ -317,7 +321,7 @@ def _scan_rows(
     smoothing = _binomial(settings.line_smoothing)
     middle, width, clipped, run_start, run_stop = measure_lines(
         difference,
-        laser,
+        clip,
         column,
         region,
         settings.saturation_dn,
@@ -333,7 +337,7 @@ def _scan_rows(
     else:
         centre = fit_lines(
             difference,
-            laser,
+            clip,
             settings.saturation_dn,
             smoothing,
             _METHOD_CODES[settings.method],

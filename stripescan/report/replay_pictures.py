@@ -12,7 +12,7 @@ import numpy as np
 
 from stripescan.drivers.session.session_format import AMBIENT_LASER
 from stripescan.report import pictures
-from stripescan.triangulation.stripes import extract_stripe
+from stripescan.triangulation.rig_stripes import RigStripes
 
 if TYPE_CHECKING:
     from stripescan.calibration.rig_calibration import RigCalibration
@@ -102,10 +102,7 @@ def _example_stripe(
         background = reader.read_image(ambient[0]) if ambient else None
     except ValueError:
         return None
-    stripe = extract_stripe(
-        image,
-        background,
-        orientation=rig.stripe_orientation,
-        settings=config.triangulation.stripes,
+    stripe = RigStripes(rig, config.triangulation.stripes).extract(
+        image, background, camera, laser[0].laser
     )
     return image, stripe.pixels(), np.zeros((0, 2))

@@ -251,11 +251,14 @@ class FieldReader:
             for k, item in enumerate(values)
         ]
 
-    def format_version(self, supported: int) -> int:
-        """The file's ``format_version``, which must be ``supported``."""
+    def format_version(self, supported: int, *, oldest: int | None = None) -> int:
+        """The file's ``format_version``, which must be ``supported`` or, given ``oldest``, a
+        version from ``oldest`` up to ``supported``."""
         version = self.integer("format_version")
-        if version != supported:
-            self.fail("format_version", str(supported), repr(version))
+        low = supported if oldest is None else oldest
+        if not low <= version <= supported:
+            expected = str(supported) if low == supported else f"{low} to {supported}"
+            self.fail("format_version", expected, repr(version))
         return version
 
     # --- poses and objects ---

@@ -24,7 +24,8 @@ from stripescan.calibration.targets import Board, ViewSet, board_pose, detect_vi
 from stripescan.config.rig_config import load_rig_config
 from stripescan.drivers.session import FrameRecord, SessionReader
 from stripescan.drivers.session.session_format import AMBIENT_LASER
-from stripescan.triangulation.stripes import StripeSettings, extract_stripe
+from stripescan.triangulation.rig_stripes import RigStripes
+from stripescan.triangulation.stripes import StripeSettings
 from stripescan.workflows.calibration_images import (
     CORNER_DETECTOR,
     images_from_folder,
@@ -132,17 +133,14 @@ class CalibrationData:
         board, with the stripe's centres against that ambient frame (``stripes``); each board
         pose is solved and each ambient frame decoded once for all lasers."""
         views: dict[int, list[PlaneView]] = {laser.id: [] for laser in rig.lasers}
+        stripes = RigStripes(rig, self.stripes)
         for ambient, k, T_cam_board in self.board_poses(rig):
             background = self.session.read_image(ambient)
             for laser, found in views.items():
                 frame = self.sweeps[ambient.sweep][ambient.camera].get(laser)
                 if frame is not None:
-                    stripe = extract_stripe(
-                        self.session.read_image(frame),
-                        background,
-                        orientation=rig.stripe_orientation,
-                        settings=self.stripes,
-                    )
+                    image = self.session.read_image(frame)
+                    stripe = stripes.extract(image, background, ambient.camera, laser)
                     found.append(
                         PlaneView(
                             name=frame.file,

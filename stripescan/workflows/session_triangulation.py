@@ -24,7 +24,8 @@ from stripescan.drivers.session import FrameRecord, SessionReader
 from stripescan.drivers.session.session_format import AMBIENT_LASER, SessionFormatError
 from stripescan.triangulation.consistency import CONTRADICTED, cross_check
 from stripescan.triangulation.ply import write_points_ply, write_voxels_ply
-from stripescan.triangulation.stripes import REJECT_NAMES, extract_stripe
+from stripescan.triangulation.rig_stripes import RigStripes
+from stripescan.triangulation.stripes import REJECT_NAMES
 from stripescan.triangulation.voxels import VoxelGrid, Voxels
 from stripescan.utils.transforms import transform_points
 
@@ -101,6 +102,7 @@ def triangulate_session(
     reader = session if isinstance(session, SessionReader) else SessionReader(session)
     rig = load_rig_calibration(reader.calibration_dir / "rig.yaml") if rig is None else rig
     grid = VoxelGrid(settings.lattice, settings.bounds_mm)
+    stripes = RigStripes(rig, settings.stripes)
     rejected: Counter[str] = Counter()
     verdicts: Counter[int] = Counter()
     kept: list[StripePoints] = []
@@ -114,7 +116,7 @@ def triangulate_session(
         chosen = {sweep: group for sweep, group in chosen.items() if sweep in wanted}
     frames = 0
     for done, frames_of_sweep in enumerate(chosen.values(), start=1):
-        parts = _sweep_points(reader, rig, frames_of_sweep, settings, rejected, verdicts, gaps)
+        parts = _sweep_points(reader, stripes, frames_of_sweep, settings, rejected, verdicts, gaps)
         frames += len(frames_of_sweep)
         if parts:
             points = StripePoints.concatenate(parts)
@@ -164,7 +166,7 @@ def merge_triangulations(parts: Sequence[Triangulation]) -> Triangulation:
 
 def _sweep_points(
     reader: SessionReader,
-    rig: RigCalibration,
+    stripes: RigStripes,
     frames: tuple[FrameRecord, ...],
     settings: TriangulationSettings,
     rejected: Counter[str],
@@ -175,6 +177,7 @@ def _sweep_points(
     that cannot be used are added to ``gaps``."""
     # Each camera's ambient frame serves all of its laser frames: decode it once.
     ambient = {f.camera: _read_image(reader, f, gaps) for f in frames if f.laser == AMBIENT_LASER}
+    rig = stripes.rig
     planes = {plane.id: plane for plane in rig.lasers}
     in_sensor: dict[int, list[tuple[int, FrameRecord, np.ndarray, np.ndarray, np.ndarray]]] = {}
     for frame in frames:
@@ -188,12 +191,7 @@ def _sweep_points(
         if image is None:
             continue
         k = rig.camera(frame.camera)
-        stripe = extract_stripe(
-            image,
-            ambient.get(frame.camera),
-            orientation=rig.stripe_orientation,
-            settings=settings.stripes,
-        )
+        stripe = stripes.extract(image, ambient.get(frame.camera), frame.camera, frame.laser)
         rejected.update(Counter(REJECT_NAMES[r] for r in stripe.reason[~stripe.valid]))
         plane = Plane.of(planes[frame.laser], rig.T_sensor_cam[k])
         points_cam = points_on_plane(
