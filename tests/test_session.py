@@ -64,6 +64,27 @@ def record_session(path: Path, sweeps: int = 2, *, close: bool = True) -> list[F
     return records
 
 
+def test_a_colour_session_holds_its_frames_and_says_where_they_came_from(tmp_path: Path):
+    """BGR3 frames are stored in colour, byte for byte, in a version 2 session; an imported
+    session marks its lossy source."""
+    session = tmp_path / "s"
+    colour = np.random.default_rng(3).integers(0, 256, size=(6, 8, 3), dtype=np.uint8)
+    source = {"importer": "fabscanpi", "from": "/scans/bust", "lossy": True}
+    cameras = [CameraSpec("cam0", 8, 6, "BGR3")]
+    with SessionWriter(session, rig_name="r", cameras=cameras, lasers=[0], source=source) as w:
+        frame = {"camera": "cam0", "laser": 0, "exposure_us": 1.0, "pose": POSE}
+        record = w.write_frame(colour, sweep=0, t_ns=1, **frame)
+        with pytest.raises(SessionFormatError, match=r"\(6, 8, 3\) \(HxWx3, B G R\)"):
+            w.write_frame(colour[..., 0], sweep=1, t_ns=2, **frame)
+    reader = SessionReader(session)
+    assert reader.info["format_version"] == 2 and reader.source == source
+    np.testing.assert_array_equal(reader.read_image(record), colour)
+    with pytest.raises(SessionFormatError, match="source.lossy: expected true or false"):
+        SessionWriter(tmp_path / "t", rig_name="r", cameras=cameras, lasers=[0],
+                      source={**source, "lossy": "yes"})  # fmt: skip
+    assert not (tmp_path / "t").exists()
+
+
 def csv_lines(session: Path) -> list[str]:
     return (session / "frames.csv").read_text().splitlines()
 
@@ -185,7 +206,7 @@ def test_session_yaml_describes_the_recording(tmp_path: Path) -> None:
         installed = importlib.metadata.version("stripescan")
     except importlib.metadata.PackageNotFoundError:
         installed = "unknown"
-    assert info["format_version"] == FORMAT_VERSION
+    assert info["format_version"] == 1  # grey images only: the oldest version that holds them
     assert info["rig"] == {"name": "bench"}
     assert info["cameras"][1] == {
         "id": "cam1",

@@ -23,7 +23,7 @@ from stripescan.drivers.cameras.v4l2_camera import (
     V4L2Camera,
     fourcc_code,
     fourcc_text,
-    luma_from_raw,
+    image_from_raw,
 )
 
 PERIOD_NS = 33_333_000  # 30 fps, a whole number of µs as V4L2 timestamps are
@@ -34,6 +34,11 @@ def luma(index: int, width: int, height: int) -> np.ndarray:
     """The luma image of the stand-in's frame ``index``: distinct per frame."""
     rows, cols = np.mgrid[0:height, 0:width]
     return ((cols + 3 * rows + 7 * index) % 256).astype(np.uint8)
+
+
+def colour(y: np.ndarray) -> np.ndarray:
+    """The stand-in's colour frame (B, G, R) of luma image ``y``: distinct per channel."""
+    return np.dstack([y, 255 - y, y // 2])
 
 
 class FakeDevice:
@@ -47,7 +52,7 @@ class FakeDevice:
     def __init__(
         self,
         *,
-        formats: tuple[str, ...] = ("YUYV", "GREY", "MJPG"),
+        formats: tuple[str, ...] = ("YUYV", "GREY", "BGR3", "MJPG"),
         sizes: tuple[tuple[int, int], ...] = ((640, 480), (320, 240)),
         exposure_steps: tuple[int, int] = (1, 5000),
         min_buffers: int = 1,
@@ -190,6 +195,8 @@ class FakeCapture:
             return True, cv2.cvtColor(y, cv2.COLOR_GRAY2BGR)
         if self.palette == "GREY":
             lines = y
+        elif self.palette == "BGR3":
+            lines = colour(y).reshape(self.height, 3 * self.width)
         else:
             lines = np.empty((self.height, 2 * self.width), np.uint8)
             lines[:, 0::2] = y
@@ -396,9 +403,17 @@ def test_the_image_is_exactly_the_luma_plane(pixel_format, padding):
     np.testing.assert_array_equal(frame.image, luma(device.captures[0].frame, 640, 480))
 
 
-def test_luma_from_raw_refuses_a_short_buffer():
+@pytest.mark.parametrize("padding", [0, 64])
+def test_a_bgr3_image_is_the_three_channels(padding):
+    device = FakeDevice(line_padding=padding)
+    frame = configured(device, "BGR3").read()
+    assert frame.image.dtype == np.uint8 and frame.image.shape == (480, 640, 3)
+    np.testing.assert_array_equal(frame.image, colour(luma(device.captures[0].frame, 640, 480)))
+
+
+def test_image_from_raw_refuses_a_short_buffer():
     with pytest.raises(CameraError, match="at least 24 bytes for 4x3, found 23"):
-        luma_from_raw(np.zeros((1, 23), np.uint8), 4, 3, "YUYV")
+        image_from_raw(np.zeros((1, 23), np.uint8), 4, 3, "YUYV")
 
 
 def test_retrieve_without_grab_is_refused():

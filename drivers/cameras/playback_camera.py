@@ -151,7 +151,7 @@ class PlaybackCamera(Camera):
         self._next += 1
 
     def retrieve(self) -> Frame:
-        """Decode the grabbed frame's PNG: exactly the stored uint8 H x W image."""
+        """Decode the grabbed frame's PNG: exactly the stored uint8 image."""
         reader = self._require_open()
         if self._grabbed is None:
             raise CameraError(f"{self.session_path}: retrieve() without a successful grab()")

@@ -9,9 +9,9 @@ strings match the opencv-python-headless 5.1 binary):
   another ``/dev/videoN``.
 - With ``CAP_PROP_CONVERT_RGB`` false, ``retrieve()`` returns the driver's buffer untouched as a
   1 x N uint8 Mat (N = the buffer's ``bytesused``): GREY is H lines of W bytes, YUYV is H lines
-  of Y0 U Y1 V … (2W bytes). :func:`luma_from_raw` takes the luma from it, so no colour
-  conversion touches the grey levels. (With conversion on, GREY and YUYV go through cvtColor to
-  BGR.)
+  of Y0 U Y1 V … (2W bytes), BGR3 H lines of B G R … (3W bytes). :func:`image_from_raw` takes
+  the luma, or the three channels, from it, so no colour conversion touches the levels. (With
+  conversion on, GREY and YUYV go through cvtColor to BGR.)
 - ``CAP_PROP_POS_MSEC`` after a grab is the V4L2 buffer timestamp, ``1000 * tv_sec + tv_usec /
   1000`` ms (0 before the first grab); with V4L2_BUF_FLAG_TIMESTAMP_MONOTONIC drivers (uvcvideo
   by default) that is CLOCK_MONOTONIC, the clock of ``time.monotonic_ns()``.
@@ -59,7 +59,7 @@ EXPOSURE_STEP_US = 100.0  # the unit of V4L2_CID_EXPOSURE_ABSOLUTE
 V4L2_EXPOSURE_MANUAL = 1  # a V4L2_CID_EXPOSURE_AUTO menu value
 MAX_BUFFERS = 10  # OpenCV's MAX_V4L_BUFFERS
 
-_BYTES_PER_PIXEL = {"GREY": 1, "YUYV": 2}
+_BYTES_PER_PIXEL = {"GREY": 1, "YUYV": 2, "BGR3": 3}
 
 # Beyond the frames that can sit in the queue, one may have been in exposure at the switch and
 # one more may straddle it; a frame still stale after that means the clocks disagree.
@@ -83,8 +83,9 @@ def fourcc_text(code: float) -> str:
     return value.to_bytes(4, "little").decode("ascii", "replace")
 
 
-def luma_from_raw(raw: np.ndarray, width: int, height: int, pixel_format: str) -> np.ndarray:
-    """The H x W uint8 luma image from a raw GREY or YUYV buffer (any shape, e.g. 1 x N).
+def image_from_raw(raw: np.ndarray, width: int, height: int, pixel_format: str) -> np.ndarray:
+    """The image of a raw buffer (any shape, e.g. 1 x N): H x W uint8 luma for GREY or YUYV,
+    H x W x 3 uint8 (B, G, R) for BGR3.
 
     The line stride is the buffer size divided by ``height``: drivers may pad lines, and a
     remainder shorter than one byte per line is trailing padding.
@@ -101,6 +102,8 @@ def luma_from_raw(raw: np.ndarray, width: int, height: int, pixel_format: str) -
             f"{width}x{height}, found {data.size}"
         )
     lines = data[: stride * height].reshape(height, stride)[:, :line]
+    if pixel_format == "BGR3":
+        return np.ascontiguousarray(lines.reshape(height, width, 3))
     # YUYV is Y0 U Y1 V: the luma samples are the even bytes.
     luma = lines if pixel_format == "GREY" else lines[:, 0::2]
     return np.ascontiguousarray(luma)
@@ -243,7 +246,7 @@ class V4L2Camera(Camera):
         self._pending = (seq, t_ns)
 
     def retrieve(self) -> Frame:
-        """Decode the grabbed frame into its H x W luma image."""
+        """Decode the grabbed frame into its image (luma, or B, G, R for BGR3)."""
         self._require_open()
         settings = self._require_configured()
         if self._pending is None:
@@ -256,7 +259,7 @@ class V4L2Camera(Camera):
         if not ok or raw is None:
             raise CameraError(f"{self.name}: retrieve() returned no image after a good grab()")
         try:
-            image = luma_from_raw(raw, settings.width, settings.height, settings.pixel_format)
+            image = image_from_raw(raw, settings.width, settings.height, settings.pixel_format)
         except CameraError as error:
             raise CameraError(f"{self.name}: {error}") from None
         return Frame(image, self.id, seq, t_ns, settings.exposure_us)

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 import re
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -17,7 +17,8 @@ from scipy.spatial.transform import Rotation
 
 from stripescan.utils.validation import FieldError, is_finite_real, is_int, is_positive_finite
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2 adds colour images; a session without them is still written as 1
+GREY_FORMAT_VERSION = 1
 
 SESSION_YAML = "session.yaml"
 FRAMES_CSV = "frames.csv"
@@ -32,8 +33,10 @@ STATUSES = ("recording", "complete", "aborted")
 AMBIENT_LASER = -1  # the laser index of a frame taken with every laser off
 
 # Only lossless wire formats: a stripe's sub-pixel centre is computed from grey levels that
-# MJPG's block compression would smear.
-PIXEL_FORMATS = ("GREY", "YUYV")
+# MJPG's block compression would smear. GREY and YUYV are stored as their luma, BGR3 (24-bit
+# B, G, R) in colour.
+PIXEL_FORMATS = ("GREY", "YUYV", "BGR3")
+COLOUR_FORMATS = ("BGR3",)
 
 # A camera id names a folder and a frames.csv field, so it must be a safe file name without
 # commas, and it must not shadow the session's own folders.
@@ -69,8 +72,9 @@ def format_error(where: object, field: str, expected: str, found: str) -> Sessio
 class CameraSpec:
     """One camera of the rig as recorded.
 
-    ``pixel_format`` is the camera's wire format; images on disk are always 8-bit single
-    channel (the luma plane for YUYV). ``exposure_us`` is the nominal exposure in µs.
+    ``pixel_format`` is the camera's wire format; images on disk are 8-bit, single channel for
+    GREY and YUYV (the luma plane), three channels (B, G, R) for BGR3. ``exposure_us`` is the
+    nominal exposure in µs.
     """
 
     id: str
@@ -98,6 +102,13 @@ class CameraSpec:
             raise format_error(
                 where, "exposure_us", "a positive finite number (µs)", repr(self.exposure_us)
             )
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        """The shape of its images on disk: (H, W), or (H, W, 3) for colour."""
+        if self.pixel_format in COLOUR_FORMATS:
+            return (self.height, self.width, 3)
+        return (self.height, self.width)
 
 
 @dataclass(frozen=True)
@@ -128,14 +139,22 @@ class FrameRecord:
 
 
 def check_image(where: object, image: np.ndarray, spec: CameraSpec) -> None:
-    """Raise a SessionFormatError naming ``where`` unless ``image`` is uint8 HxW of ``spec``."""
-    if image.dtype != np.uint8 or image.shape != (spec.height, spec.width):
+    """Raise a SessionFormatError naming ``where`` unless ``image`` is uint8 of ``spec``'s
+    shape (HxW, or HxWx3 for a colour format)."""
+    if image.dtype != np.uint8 or image.shape != spec.shape:
+        layout = "HxWx3, B G R" if len(spec.shape) == 3 else "HxW"
         raise format_error(
             where,
             "image",
-            f"uint8 of shape {(spec.height, spec.width)} (HxW) for camera {spec.id!r}",
+            f"uint8 of shape {spec.shape} ({layout}) for camera {spec.id!r}",
             f"{image.dtype} of shape {image.shape}",
         )
+
+
+def format_version_of(cameras: Sequence[CameraSpec]) -> int:
+    """The version a session of these cameras is written as: the oldest that holds it."""
+    colour = any(camera.pixel_format in COLOUR_FORMATS for camera in cameras)
+    return FORMAT_VERSION if colour else GREY_FORMAT_VERSION
 
 
 def pose_problem(pose: Sequence[float]) -> tuple[str, object] | None:
@@ -148,6 +167,26 @@ def pose_problem(pose: Sequence[float]) -> tuple[str, object] | None:
     norm = math.sqrt(sum(float(q) ** 2 for q in values[3:]))
     if abs(norm - 1.0) > QUATERNION_NORM_TOLERANCE:
         return f"a unit quaternion (norm within {QUATERNION_NORM_TOLERANCE} of 1)", f"norm {norm!r}"
+    return None
+
+
+SOURCE_KEYS = ("importer", "from", "lossy")
+
+
+def source_problem(source: object) -> tuple[str, str, str] | None:
+    """Check session.yaml's optional ``source`` (where an imported session's frames came from:
+    ``importer`` the importer's name, ``from`` the path or name imported, ``lossy`` whether
+    they passed through a lossy encoding such as JPEG); return (field, expected, found) when
+    it is bad, else None."""
+    if not isinstance(source, Mapping):
+        return "source", "a mapping of importer, from, lossy", repr(source)
+    if sorted(source) != sorted(SOURCE_KEYS):
+        return "source", f"the keys {', '.join(SOURCE_KEYS)}", repr(sorted(source))
+    for key in ("importer", "from"):
+        if not isinstance(source[key], str) or not source[key]:
+            return f"source.{key}", "a non-empty string", repr(source[key])
+    if not isinstance(source["lossy"], bool):
+        return "source.lossy", "true or false", repr(source["lossy"])
     return None
 
 

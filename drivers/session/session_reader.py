@@ -34,6 +34,7 @@ from stripescan.drivers.session.session_format import (
     check_image,
     format_error,
     pose_problem,
+    source_problem,
 )
 from stripescan.utils.atomic_files import TMP_SUFFIX
 from stripescan.utils.validation import is_int
@@ -71,6 +72,8 @@ class SessionReader:
         self.rig_name: str = self.info["rig"]["name"]
         self.cameras = _cameras(self.info, self.path / SESSION_YAML)
         self.lasers: tuple[int, ...] = tuple(self.info["lasers"])
+        #: Where an imported session's frames came from (importer, from, lossy), or None.
+        self.source: dict | None = self.info.get("source")
         self._camera = {camera.id: camera for camera in self.cameras}
 
         self.frames = self._load_frames(warnings)
@@ -92,7 +95,8 @@ class SessionReader:
         self.warnings = tuple(warnings)
 
     def read_image(self, frame: FrameRecord) -> np.ndarray:
-        """The frame's image as uint8 HxW, checked against its camera's size."""
+        """The frame's image as uint8 HxW (HxWx3, B G R, for a colour camera), checked against
+        its camera's size."""
         path = self.path / frame.file
         spec = self._camera.get(frame.camera)
         if spec is None:
@@ -273,6 +277,8 @@ def _load_info(path: Path) -> dict:
     if not isinstance(info, dict):
         raise format_error(path, "file", "a mapping", type(info).__name__)
     _check_version(info, path)
+    if "source" in info and (problem := source_problem(info["source"])) is not None:
+        raise format_error(path, *problem)
     rig = info.get("rig")
     if not isinstance(rig, dict) or not isinstance(rig.get("name"), str) or not rig["name"]:
         raise format_error(path, "rig", "a mapping with a non-empty 'name'", repr(rig))

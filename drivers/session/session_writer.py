@@ -25,17 +25,19 @@ import yaml
 from stripescan.drivers.session.session_format import (
     AMBIENT_LASER,
     CALIBRATION_DIR,
-    FORMAT_VERSION,
     FRAMES_CSV,
     FRAMES_HEADER,
     SESSION_YAML,
+    SOURCE_KEYS,
     TRUTH_DIR,
     CameraSpec,
     FrameRecord,
     check_image,
     encode_float,
     format_error,
+    format_version_of,
     pose_problem,
+    source_problem,
 )
 from stripescan.drivers.session.session_reader import SessionReader
 from stripescan.utils.atomic_files import write_bytes_atomic
@@ -68,6 +70,7 @@ class SessionWriter:
         lasers: Sequence[int],
         software_version: str | None = None,
         metadata: Mapping | None = None,
+        source: Mapping | None = None,
     ) -> None:
         self.path = Path(path)
         self._cameras = {camera.id: camera for camera in cameras}
@@ -79,7 +82,7 @@ class SessionWriter:
                 "and this path exists and is not an empty folder"
             )
         self._info: dict = {
-            "format_version": FORMAT_VERSION,
+            "format_version": format_version_of(cameras),
             "rig": {"name": rig_name},
             "cameras": [_camera_entry(camera) for camera in cameras],
             "lasers": [int(laser) for laser in self._lasers],
@@ -92,6 +95,8 @@ class SessionWriter:
         }
         if metadata is not None:
             self._info["metadata"] = dict(metadata)
+        if source is not None:
+            self._info["source"] = _source_entry(source)
         self._start_counting(())
         # Fail on unrepresentable metadata before anything is on disk.
         session_text = _dump_yaml(self._info, self.path / SESSION_YAML)
@@ -315,6 +320,13 @@ def _check_setup(
         raise format_error(where, "cameras", "one or more cameras with distinct ids", repr(ids))
     if any(not is_int(laser) or laser < 0 for laser in lasers) or len(set(lasers)) != len(lasers):
         raise format_error(where, "lasers", "distinct integers >= 0", repr(lasers))
+
+
+def _source_entry(source: Mapping) -> dict:
+    problem = source_problem(source)
+    if problem is not None:
+        raise format_error("source", *problem)
+    return {key: source[key] for key in SOURCE_KEYS}
 
 
 def _camera_entry(camera: CameraSpec) -> dict:

@@ -12,7 +12,7 @@ Paths inside the file are relative to the file's folder. Layout (times in ms, ex
       device: /dev/v4l/by-id/usb-Example_Cam_0001-video-index0
       width: 640
       height: 480
-      pixel_format: GREY            # GREY | YUYV (lossless only)
+      pixel_format: GREY            # GREY | YUYV | BGR3 (lossless only)
       exposure_us: 4000
     board:
       port: /dev/ttyACM0            # a device path or a pyserial URL
