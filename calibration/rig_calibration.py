@@ -239,7 +239,22 @@ def load_rig_calibration(path: str | os.PathLike[str]) -> RigCalibration:
         _read_camera(item, path.parent)
         for item in top.items("cameras", ("name", "camera_info", "T_sensor_cam"))
     ]
-    lasers = [
+    return top.build(
+        None,
+        RigCalibration,
+        name=top.text("name"),
+        cameras=tuple(camera for camera, _ in cameras),
+        T_sensor_cam=tuple(T for _, T in cameras),
+        lasers=read_lasers(top),
+        T_flange_sensor=top.pose("T_flange_sensor"),
+        stripe_orientation=top.text("stripe_orientation", default="vertical"),
+    )
+
+
+def read_lasers(top: FieldReader) -> tuple[LaserPlane, ...]:
+    """The ``lasers`` list of a rig.yaml-like mapping: id, normal, offset_mm, and optionally
+    intensity and regions, per laser."""
+    return tuple(
         item.build(
             None,
             LaserPlane,
@@ -250,16 +265,6 @@ def load_rig_calibration(path: str | os.PathLike[str]) -> RigCalibration:
             regions=_read_regions(item),
         )
         for item in top.items("lasers", _LASER_KEYS)
-    ]
-    return top.build(
-        None,
-        RigCalibration,
-        name=top.text("name"),
-        cameras=tuple(camera for camera, _ in cameras),
-        T_sensor_cam=tuple(T for _, T in cameras),
-        lasers=tuple(lasers),
-        T_flange_sensor=top.pose("T_flange_sensor"),
-        stripe_orientation=top.text("stripe_orientation", default="vertical"),
     )
 
 

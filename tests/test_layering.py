@@ -28,7 +28,8 @@ APPLICATION = {
     "simulator": LIBRARY_ROOMS | {"config", "simulator"},
     "report": LIBRARY_ROOMS | {"config", "report", "workflows"},
     "workflows": LIBRARY_ROOMS | {"config", "report", "workflows"},
-    "cli": LIBRARY_ROOMS | {"config", "report", "workflows", "simulator", "cli"},
+    "interop": LIBRARY_ROOMS | {"config", "workflows", "interop"},
+    "cli": LIBRARY_ROOMS | {"config", "report", "workflows", "interop", "simulator", "cli"},
 }
 
 

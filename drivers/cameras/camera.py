@@ -24,8 +24,9 @@ class Frame:
 
     ``image`` is uint8, H x W single channel (the luma plane for YUYV), or H x W x 3 (B, G, R)
     for BGR3. ``seq`` counts the frames this camera took since it was opened, the discarded
-    stale ones included. ``t_ns`` is the kernel capture timestamp in ns (V4L2: CLOCK_MONOTONIC, the clock of
-    ``time.monotonic_ns()``; playback: the recorded ``t_ns``). ``exposure_us`` is in µs.
+    stale ones included. ``t_ns`` is the kernel capture timestamp in ns (V4L2:
+    CLOCK_MONOTONIC, the clock of ``time.monotonic_ns()``; playback: the recorded ``t_ns``).
+    ``exposure_us`` is in µs.
     """
 
     image: np.ndarray

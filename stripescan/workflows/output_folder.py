@@ -1,10 +1,12 @@
-"""The output folder of a replay: written whole under a temporary name, then renamed into place.
+"""Output folders written whole under a temporary name, then renamed into place: a replay's
+results, and an imported session.
 
 A replay's results are many files; a crash, an interrupt or a second run of the same task must
 never leave a folder that holds half of them, or mix two sessions' results. So everything is
 written into a fresh sibling folder and renamed to the final name only when whole. A folder
 already there is replaced only when its ``report.yaml`` says it holds the results of the same
-session (by fingerprint); any other non-empty folder is refused before any work starts.
+session (by fingerprint); any other non-empty folder is refused before any work starts. A new
+session is only ever renamed into a path that does not exist or is an empty folder.
 """
 
 from __future__ import annotations
@@ -13,7 +15,7 @@ import hashlib
 import os
 import shutil
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -61,19 +63,34 @@ def check_output(out: Path, fingerprint: str) -> None:
         )
 
 
-@contextmanager
+def check_new_folder(out: Path) -> None:
+    """Refuse (OutputConflict) an ``out`` that exists and is not an empty folder."""
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise OutputConflict(f"{out}: exists and is not an empty folder; nothing is overwritten")
+
+
 def staged_output(out: str | os.PathLike[str], fingerprint: str) -> Iterator[Path]:
-    """A new empty folder beside ``out`` to write the results into; when the block ends
-    without an exception it becomes ``out`` (replacing this session's earlier results), and
-    on an exception it is removed and ``out`` is left as it was."""
-    out = Path(out)
-    check_output(out, fingerprint)
+    """A new empty folder beside ``out`` to write a replay's results into; when the block
+    ends without an exception it becomes ``out`` (replacing this session's earlier results),
+    and on an exception it is removed and ``out`` is left as it was."""
+    return _staged(Path(out), lambda folder: check_output(folder, fingerprint))
+
+
+def staged_new_folder(out: str | os.PathLike[str]) -> Iterator[Path]:
+    """A new empty folder beside ``out``, which must not exist or be empty, that becomes
+    ``out`` when the block ends without an exception and is removed on one."""
+    return _staged(Path(out), check_new_folder)
+
+
+@contextmanager
+def _staged(out: Path, check: Callable[[Path], None]) -> Iterator[Path]:
+    check(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent))
     try:
         yield staging
-        check_output(out, fingerprint)  # another run may have written there meanwhile
-        if out.exists():
+        check(out)  # another run may have written there meanwhile
+        if out.exists() and any(out.iterdir()):
             retired = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".old", dir=out.parent))
             os.replace(out, retired / out.name)
             os.replace(staging, out)

@@ -1,6 +1,8 @@
-"""The real FabScanPi laser-plane frames of ../shared/data/fabscanpi_laserplanes: red-laser
-stripes 7-25 px wide, clipped and speckled, over a 10 × 8 chessboard, with the scanner's own
-camera and laser calibration."""
+"""The real FabScanPi recordings of ../shared/data: the laser-plane frames of
+fabscanpi_laserplanes (red-laser stripes 7-25 px wide, clipped and speckled, over a 10 × 8
+chessboard, with the scanner's own camera and laser calibration), and the two-laser turntable
+scan of fabscanpi_scan with the data set's plain reference pipeline and its check: how close
+each laser's points lie to the other laser's cloud."""
 
 from __future__ import annotations
 
@@ -9,6 +11,8 @@ import json
 import cv2
 import numpy as np
 import pytest
+from scipy.spatial import cKDTree
+from scipy.spatial.transform import Rotation
 
 from stripescan.calibration.camera_model import CameraModel
 from stripescan.calibration.laser_planes import PlaneView
@@ -18,6 +22,14 @@ from tests.conftest import SHARED_DATA
 from tests.helpers.calibration_views import stripe_pixels
 
 FABSCAN = SHARED_DATA / "fabscanpi_laserplanes"
+FABSCAN_SCAN = SHARED_DATA / "fabscanpi_scan"
+needs_fabscan_scan = pytest.mark.skipif(
+    not FABSCAN_SCAN.is_dir(), reason=f"real FabScanPi scan not found at {FABSCAN_SCAN}"
+)
+# The data set's check: a laser's points more than 3 mm above the turntable, inside its 70 mm
+# cylinder, against the other laser's.
+ABOVE_TABLE_MM = 3.0
+TURNTABLE_RADIUS_MM = 70.0
 FABSCAN_PATTERNS = range(67, 116, 3)  # each followed by laser 0 (+1) and laser 1 (+2)
 FABSCAN_OFF_BOARD = 68  # laser 0 misses the board: only a few rows above and below it are lit
 needs_fabscan = pytest.mark.skipif(
@@ -106,3 +118,61 @@ def load_fabscan_views() -> dict[int, list[PlaneView]]:
                 )
             )
     return views
+
+
+def in_turntable_cylinder(points_mm: np.ndarray) -> np.ndarray:
+    """(N,) bool: the turntable-frame points (N, 3) mm the data set's check takes."""
+    radius = np.hypot(points_mm[:, 0], points_mm[:, 1])
+    return (points_mm[:, 2] > ABOVE_TABLE_MM) & (radius < TURNTABLE_RADIUS_MM)
+
+
+def cross_laser_agreement(laser0_mm: np.ndarray, laser1_mm: np.ndarray) -> dict[str, float]:
+    """Nearest-neighbour distances (mm) from each laser's points (N, 3), in the turntable
+    frame, to the other laser's cloud, over the points :func:`in_turntable_cylinder` keeps:
+    median and 90th percentile each way, and the points each laser has there."""
+    a, b = laser0_mm[in_turntable_cylinder(laser0_mm)], laser1_mm[in_turntable_cylinder(laser1_mm)]
+    from_0, _ = cKDTree(b).query(a)
+    from_1, _ = cKDTree(a).query(b)
+    return {
+        "points_0": len(a),
+        "points_1": len(b),
+        "median_0_to_1": float(np.median(from_0)),
+        "p90_0_to_1": float(np.percentile(from_0, 90)),
+        "median_1_to_0": float(np.median(from_1)),
+        "p90_1_to_0": float(np.percentile(from_1, 90)),
+    }
+
+
+def reference_scan_points() -> tuple[np.ndarray, np.ndarray]:
+    """Each laser's turntable-frame points (N, 3) mm by the data set's plain reference pipeline:
+    the red channel, a 5 × 5 Gaussian blur, pixels below 25 DN dropped, per row the centre of
+    mass in the laser's image half (laser 0 the right, laser 1 the left), the ray through it
+    (no undistortion, as the scanner ran) met with the laser's plane, carried onto the
+    turntable and turned back by the frame's angle (1.8° per frame number)."""
+    config = json.loads((FABSCAN_SCAN / "config.json").read_text())["calibration"]
+    K = np.array(config["camera_matrix"])
+    R, t = np.array(config["platform_rotation"]), np.array(config["platform_translation"])
+    clouds = []
+    for laser in (0, 1):
+        plane = config["laser_planes"][laser]
+        normal, distance = np.array(plane["normal"]), plane["distance"]
+        points = []
+        for path in sorted((FABSCAN_SCAN / f"laser{laser}").glob("*.jpg")):
+            image = cv2.flip(cv2.transpose(cv2.imread(str(path))), 1)
+            red = cv2.GaussianBlur(image[:, :, 2], (5, 5), 0).astype(np.float64)
+            red[red < 25] = 0
+            half = red.shape[1] // 2
+            if laser == 0:
+                red[:, :half] = 0
+            else:
+                red[:, half:] = 0
+            mass = red.sum(axis=1)
+            rows = np.flatnonzero(mass > 0)
+            u = red[rows] @ np.arange(red.shape[1]) / mass[rows]
+            xy = (np.column_stack((u, rows)) - K[:2, 2]) / np.diag(K)[:2]
+            rays = np.column_stack((xy, np.ones(len(xy))))
+            on_table = (rays * (distance / (rays @ normal))[:, None] - t) @ R
+            turn = Rotation.from_euler("z", 1.8 * int(path.stem[-3:]), degrees=True)
+            points.append(turn.apply(on_table))
+        clouds.append(np.concatenate(points))
+    return clouds[0], clouds[1]

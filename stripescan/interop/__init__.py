@@ -1,0 +1,1 @@
+"""Other formats in and out: importers that write another recording as a session."""
