@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import shutil
+from dataclasses import replace
 
 import cv2
 import numpy as np
@@ -189,6 +190,19 @@ def test_an_empty_scan_is_reported_not_a_crash(short_session, tmp_path):
     assert result.report["stages"]["triangulation"]["points"] == 0
     assert not (tmp_path / "out" / "points.ply").exists()
     assert (tmp_path / "out" / "report.md").is_file()
+
+
+def test_a_scan_outside_the_bounds_is_a_problem_not_no_obstacles(short_session, tmp_path):
+    config = replace(
+        NO_PICTURES,
+        triangulation=replace(
+            NO_PICTURES.triangulation, bounds_mm=((0, 0, 2000), (1000, 1000, 3000))
+        ),
+    )
+    result = replay(short_session, tmp_path / "out", config)
+    assert any("fell outside the voxel bounds" in problem for problem in result.problems)
+    assert result.report["stages"]["triangulation"]["points"] > 1000
+    assert "fell outside the voxel bounds" in (tmp_path / "out" / "report.md").read_text()
 
 
 def test_a_scan_with_no_obstacles_says_so(short_session, tmp_path):

@@ -95,6 +95,43 @@ def test_triangulate_command_writes_the_two_ply_files(tmp_path, capsys):
     assert (out / "points.ply").read_bytes() == before
 
 
+def test_triangulate_takes_the_replay_configuration(short_session, tmp_path, capsys):
+    """The same file and keys as replay; the command's own options override it."""
+    config = tmp_path / "replay.yaml"
+    config.write_text(
+        "triangulation: {stripes: {method: com}, lattice: {voxel_mm: 20}}\nvoxels: {min_hits: 3}\n"
+    )
+    assert main(["triangulate", str(short_session), "--out", str(tmp_path / "a"), "--config",
+                 str(config), "--quiet"]) == 0  # fmt: skip
+    assert "voxels of 20 mm with >= 3 hits" in capsys.readouterr().out
+    assert main(["triangulate", str(short_session), "--out", str(tmp_path / "b"), "--config",
+                 str(config), "--min-hits", "1", "--voxel-mm", "10", "--quiet"]) == 0  # fmt: skip
+    assert "voxels of 10 mm with >= 1 hits" in capsys.readouterr().out
+    config.write_text("triangulation: {stripes: {method: parabola}}\n")
+    assert main(["triangulate", str(short_session), "--out", str(tmp_path / "c"), "--config",
+                 str(config)]) == 2  # fmt: skip
+    assert "replay.yaml" in capsys.readouterr().err and not (tmp_path / "c").exists()
+
+
+def test_voxel_bounds_come_from_the_data_or_the_configuration(short_session, tmp_path, capsys):
+    """By default every point makes a voxel; with bounds, the points outside are counted, and
+    a scan wholly outside them is a problem (exit 3), not an empty result."""
+    assert main(["triangulate", str(short_session), "--out", str(tmp_path / "all"),
+                 "--quiet"]) == 0  # fmt: skip
+    assert "rejected, outside the voxel bounds: 0\n" in capsys.readouterr().out
+    config = tmp_path / "replay.yaml"
+    config.write_text("triangulation: {bounds_mm: [[0, 0, 0], [1000, 1000, 50]]}\n")
+    assert main(["triangulate", str(short_session), "--out", str(tmp_path / "low"), "--config",
+                 str(config), "--quiet"]) == 0  # fmt: skip
+    low = capsys.readouterr().out
+    outside = int(low.split("rejected, outside the voxel bounds: ")[1].split()[0])
+    assert outside > 1000
+    config.write_text("triangulation: {bounds_mm: [[5000, 5000, 5000], [6000, 6000, 6000]]}\n")
+    assert main(["triangulate", str(short_session), "--out", str(tmp_path / "far"), "--config",
+                 str(config), "--quiet"]) == 3  # fmt: skip
+    assert "fell outside the voxel bounds [5000.0, 5000.0, 5000.0]" in capsys.readouterr().out
+
+
 def test_unreadable_frames_are_skipped_and_reported(fig10, tmp_path):
     """A corrupt laser image and a missing ambient image: the rest of the session is
     triangulated as before, and each skipped frame is reported with its file and why."""

@@ -51,7 +51,8 @@ _TWO_POINTS = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]])
 @dataclass(frozen=True)
 class TriangulationSettings:
     """Every parameter of the triangulation stage: stripe extraction, geometry, the cameras'
-    cross-check, the voxel grid (``stripescan.workflows.session_triangulation``)."""
+    cross-check, the voxel grid and its bounds (``stripescan.workflows.session_triangulation``).
+    """
 
     stripes: StripeSettings = field(default_factory=StripeSettings)
     min_incidence_deg: float = MIN_INCIDENCE_DEG
@@ -59,10 +60,9 @@ class TriangulationSettings:
     angle_tolerance_deg: float = ANGLE_TOLERANCE_DEG
     range_tolerance_mm: float = RANGE_TOLERANCE_MM
     lattice: Lattice = field(default_factory=Lattice)
-    bounds_mm: tuple[tuple[float, float, float], tuple[float, float, float]] | None = (
-        (0.0, 0.0, 0.0),
-        (1000.0, 1000.0, 1000.0),
-    )
+    # (low, high) corners (mm, world frame) of the voxels kept; points outside are counted and
+    # reported. None: the data's own extent, every point a voxel.
+    bounds_mm: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None
 
 
 @dataclass(frozen=True)

@@ -51,6 +51,7 @@ from stripescan.workflows.output_folder import (
 from stripescan.workflows.session_triangulation import (
     Triangulation,
     triangulate_session,
+    triangulation_problems,
     write_clouds,
 )
 
@@ -107,8 +108,7 @@ def replay(
     problems += [
         f"frame {gap.seq} ({gap.file}) skipped: {gap.reason}" for gap in triangulation.gaps
     ]
-    if len(triangulation.points) == 0:
-        problems.append("empty scan: no stripe point was found in any frame")
+    problems += triangulation_problems(triangulation, config.triangulation)
 
     voxel_mm = config.triangulation.lattice.voxel_mm
     modelling = model_voxels(

@@ -247,6 +247,24 @@ def _read_image(
         return None
 
 
+def triangulation_problems(
+    triangulation: Triangulation, settings: TriangulationSettings
+) -> list[str]:
+    """What makes a triangulation unusable, in words for a report: no stripe point at all, or
+    none inside the voxel bounds (a scan outside the configured workspace is not an empty
+    one)."""
+    if len(triangulation.points) == 0:
+        return ["empty scan: no stripe point was found in any frame"]
+    if triangulation.grid.points == 0:
+        low, high = settings.bounds_mm
+        return [
+            f"every one of the {len(triangulation.points)} points fell outside the voxel "
+            f"bounds {list(low)} to {list(high)} mm (triangulation.bounds_mm): the scan is "
+            "elsewhere, not empty"
+        ]
+    return []
+
+
 def write_clouds(folder: Path, triangulation: Triangulation, voxels: Voxels) -> dict[str, str]:
     """``points.ply`` (camera, laser and sweep per point) and ``voxels.ply`` (hits, i, j, k per
     voxel, at its centroid) into ``folder``, each when it has a point to hold (Open3D writes no
