@@ -14,7 +14,12 @@ import pytest
 from matplotlib.colors import to_rgb
 from matplotlib.figure import Figure
 
+from stripescan.calibration.rig_calibration import load_rig_calibration
+from stripescan.config.replay_config import ReplayConfig
+from stripescan.drivers.session import SessionReader
 from stripescan.report import pictures, render_worker, renderers
+from stripescan.report.replay_pictures import example_stripe
+from stripescan.triangulation.stripes import REJECT_NAMES
 
 WIDTH, HEIGHT = 1024, 768
 
@@ -178,6 +183,36 @@ def test_clusters_are_drawn_in_their_colours(tmp_path: Path, no_worker: None) ->
     rgb = _read(tmp_path / "o.png")
     assert _pixels_of_hue(rgb, pictures.cluster_colour(2)) > DRAWN
     assert _pixels_of_hue(rgb, pictures.cluster_colour(4)) == 0
+
+
+def test_a_faint_stripe_is_stretched_into_sight_and_rejections_by_reason(tmp_path: Path) -> None:
+    """A stripe 14 DN over a 10 DN background is drawn white; each reason of the rejected
+    lines has its own colour."""
+    image = np.full((480, 640), 10, np.uint8)
+    image[:, 300:303] = 24
+    rejected = np.array([[301.0, v] for v in range(0, 480, 4)])
+    reasons = ["ambiguous"] * 60 + ["too wide"] * 60
+    pictures.stripe_figure(
+        tmp_path / "s.png", image, np.zeros((0, 2)), rejected, reasons, frame="cam1, laser 2"
+    )
+    rgb = _read(tmp_path / "s.png")
+    assert np.count_nonzero(rgb.min(axis=2) > 200) > 0.5 * 480 * 3  # the stripe, about 1:1
+    assert _pixels_of_hue(rgb, pictures.cluster_colour(1)) > 100
+    assert _pixels_of_hue(rgb, pictures.cluster_colour(2)) > 100
+    with pytest.raises(ValueError, match="120 rejected_px but 3 rejected_reasons"):
+        pictures.stripe_figure(tmp_path / "t.png", image, np.zeros((0, 2)), rejected, ["a"] * 3)
+
+
+def test_the_replays_stripe_picture_names_its_frame_and_the_reasons(short_session) -> None:
+    reader = SessionReader(short_session)
+    rig = load_rig_calibration(reader.calibration_dir / "rig.yaml")
+    example = example_stripe(reader, rig, ReplayConfig())
+    assert example["frame"] == "cam0, laser 0, sweep 1"  # the middle of three sweeps
+    frame = next(f for f in reader.sweeps()[1] if f.camera == "cam0" and f.laser == 0)
+    np.testing.assert_array_equal(example["image_uint8"], reader.read_image(frame))
+    assert len(example["centres_px"]) > 300
+    assert len(example["rejected_px"]) == len(example["rejected_reasons"]) > 0
+    assert set(example["rejected_reasons"]) <= set(REJECT_NAMES) - {"ok", "no peak"}
 
 
 def test_cluster_colours_follow_a_fixed_cycle() -> None:

@@ -29,6 +29,10 @@ class RigStripes:
             self._masks[key] = region.mask(*shape)
         return self._masks[key]
 
+    def intensity(self, image: np.ndarray, laser: int) -> np.ndarray:
+        """The grey level (H, W uint8) ``laser``'s stripe is read from in a frame."""
+        return self._lasers[laser].intensity.of(image)[0]
+
     def extract(
         self, image: np.ndarray, ambient: np.ndarray | None, camera: str, laser: int
     ) -> Stripe:

@@ -55,7 +55,6 @@ _CAD = "#c7c7c7"
 _OBSTACLE = "#d62728"
 _EDGE = "#404040"
 _CENTRE = "#d62728"
-_REJECTED = "#17becf"
 _LEGEND_CLUSTERS = 12  # clusters named in a legend; the rest are counted in one more line
 _PATCH_TINT = 0.4  # patches are their cluster's colour this far towards white, so nodes show
 
@@ -189,12 +188,19 @@ def stripe_figure(
     image_uint8: np.ndarray,
     centres_px: np.ndarray,
     rejected_px: np.ndarray | None = None,
+    rejected_reasons: Sequence[str] | None = None,
+    *,
+    frame: str = "Stripe image",
 ) -> RendererName:
     """Draw a grayscale stripe image (H, W) uint8 with its extracted stripe centres (N, 2)
-    (u, v) px as dots, and optionally rejected candidates (M, 2) (u, v) px as crosses, into PNG
-    ``path``; return ``"matplotlib"``, which draws it.
+    (u, v) px as dots, and optionally the lines rejected (M, 2) (u, v) px as crosses, one
+    colour per reason of ``rejected_reasons`` (M,) in the legend with its count, into PNG
+    ``path``; return ``"matplotlib"``, which draws it. ``frame`` names the frame (camera,
+    laser, sweep) at the head of the title.
 
-    Pixel coordinates follow OpenCV: pixel (u, v) has its centre at (u, v), u right, v down.
+    The contrast is stretched from the image's median level (its background) to its 99.9th
+    percentile, so a faint stripe shows; the title gives the range. Pixel coordinates follow
+    OpenCV: pixel (u, v) has its centre at (u, v), u right, v down.
     """
     image = np.asarray(image_uint8)
     if image.dtype != np.uint8 or image.ndim != 2 or image.size == 0:
@@ -203,17 +209,35 @@ def stripe_figure(
         )
     centres = _pixels(centres_px, "centres_px")
     rejected = _pixels(np.zeros((0, 2)) if rejected_px is None else rejected_px, "rejected_px")
+    reasons = np.asarray(
+        ["rejected"] * len(rejected) if rejected_reasons is None else rejected_reasons, dtype=str
+    )
+    if reasons.shape != (len(rejected),):
+        raise ValueError(f"{len(rejected)} rejected_px but {reasons.size} rejected_reasons")
     height, width = image.shape
-    title = f"Stripe image, {width} × {height} px: {len(centres)} centres"
+    low = float(np.median(image))
+    high = max(float(np.percentile(image, 99.9)), low + 8.0)
+    title = f"{frame}, {width} × {height} px: {len(centres)} centres"
     if rejected_px is not None:
         title += f", {len(rejected)} rejected"
-    fig = new_figure(title if len(centres) else f"{title} (no stripe found)")
+    title += "" if len(centres) else " (no stripe found)"
+    fig = new_figure(f"{title}\nshown from {low:.0f} DN (black) to {high:.0f} DN (white)")
     ax = fig.add_axes(_PLOT_BOX)
-    ax.imshow(image, cmap="gray", vmin=0, vmax=255, extent=(-0.5, width - 0.5, height - 0.5, -0.5))
+    ax.imshow(
+        image, cmap="gray", vmin=low, vmax=high, extent=(-0.5, width - 0.5, height - 0.5, -0.5)
+    )
     dot = (2.0 * 72.0 / DPI) ** 2  # a 2 px dot, in points²
     ax.scatter(*centres.T, s=dot * 2, c=_CENTRE, edgecolors="none", label="centres")
-    if rejected_px is not None:
-        ax.scatter(*rejected.T, s=dot * 8, c=_REJECTED, marker="x", linewidths=1, label="rejected")
+    kinds, counts = np.unique(reasons, return_counts=True)
+    for k, (kind, count) in enumerate(zip(kinds, counts, strict=True)):
+        ax.scatter(
+            *rejected[reasons == kind].T,
+            s=dot * 8,
+            c=_CYCLE[(k + 1) % len(_CYCLE)],  # the cycle's first colour is near the centres'
+            marker="x",
+            linewidths=1,
+            label=f"{kind} ({count})",
+        )
     ax.set_xlim(-0.5, width - 0.5)
     ax.set_ylim(height - 0.5, -0.5)
     ax.set_xlabel("u (px)")

@@ -13,6 +13,7 @@ import numpy as np
 from stripescan.drivers.session.session_format import AMBIENT_LASER
 from stripescan.report import pictures
 from stripescan.triangulation.rig_stripes import RigStripes
+from stripescan.triangulation.stripes import REJECT_NAMES
 
 if TYPE_CHECKING:
     from stripescan.calibration.rig_calibration import RigCalibration
@@ -57,9 +58,9 @@ def draw_replay_pictures(
         jobs[f"model-{run.n_nodes}.png"] = lambda path, m=model: pictures.model_figure(
             path, m.nodes_mm, m.edges, m.triangles, m.cluster, renderer=renderer
         )
-    example = _example_stripe(reader, rig, config)
+    example = example_stripe(reader, rig, config)
     if example is not None:
-        jobs["stripe.png"] = lambda path: pictures.stripe_figure(path, *example)
+        jobs["stripe.png"] = lambda path: pictures.stripe_figure(path, **example)
     if made:
         measures = {
             "paper's measure": "paper",
@@ -83,11 +84,13 @@ def draw_replay_pictures(
     return shown
 
 
-def _example_stripe(
+def example_stripe(
     reader: SessionReader, rig: RigCalibration, config: ReplayConfig
-) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-    """The laser frame of the first camera in the middle sweep, its centres and the lines
-    rejected (at their peak pixel), or None when no such frame can be read."""
+) -> dict | None:
+    """The arguments of :func:`pictures.stripe_figure` for the first camera's first laser frame
+    of the middle sweep, as the triangulation read it (the laser's intensity, its region): the
+    frame, its centres and its rejected lines at their brightest pixel with their reasons; None
+    when no such frame can be read."""
     sweeps = list(reader.sweeps().values())
     if not sweeps:
         return None
@@ -97,12 +100,19 @@ def _example_stripe(
     ambient = [f for f in frames if f.camera == camera and f.laser == AMBIENT_LASER]
     if not laser:
         return None
+    frame = laser[0]
     try:
-        image = reader.read_image(laser[0])
+        image = reader.read_image(frame)
         background = reader.read_image(ambient[0]) if ambient else None
     except ValueError:
         return None
-    stripe = RigStripes(rig, config.triangulation.stripes).extract(
-        image, background, camera, laser[0].laser
-    )
-    return image, stripe.pixels(), np.zeros((0, 2))
+    stripes = RigStripes(rig, config.triangulation.stripes)
+    stripe = stripes.extract(image, background, camera, frame.laser)
+    rejected, reasons = stripe.rejected_pixels()
+    return {
+        "image_uint8": stripes.intensity(image, frame.laser),
+        "centres_px": stripe.pixels(),
+        "rejected_px": rejected,
+        "rejected_reasons": [REJECT_NAMES[reason] for reason in reasons],
+        "frame": f"{camera}, laser {frame.laser}, sweep {frame.sweep}",
+    }
