@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import shutil
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -10,7 +11,7 @@ import yaml
 from scipy.spatial.transform import Rotation
 
 from stripescan.calibration.camera_info import read_camera_info
-from stripescan.calibration.rig_calibration import load_rig_calibration
+from stripescan.calibration.rig_calibration import load_rig_calibration, save_rig_calibration
 from stripescan.calibration.targets import load_board
 from stripescan.cli import main
 from stripescan.drivers.emulator.board_emulator import BoardEmulator
@@ -21,6 +22,7 @@ from stripescan.workflows.calibration_routine import (
     calibrate,
     write_rig,
 )
+from stripescan.workflows.session_triangulation import triangulate_session
 from tests.conftest import ROOT, SESSIONS, SHARED_DATA
 
 SESSION = SESSIONS / "calibration"
@@ -133,3 +135,48 @@ def test_capture_through_the_drivers_then_calibrate(tmp_path, capsys):
     assert load_rig_calibration(out / "rig.yaml").cameras[0].K[0, 0] == pytest.approx(
         load_rig_calibration(TRUTH).cameras[0].K[0, 0], rel=0.002
     )
+
+
+def test_the_lasers_step_proposes_regions_that_keep_every_scan_point(
+    short_session, tmp_path, capsys
+):
+    """Proposed from the calibration session's stripes (depths 1.5 times nearer and farther),
+    each laser's region covers about a third of each image, and a scan of the Fig. 10 scene
+    triangulates to the same points inside them as without them."""
+    out = tmp_path / "rig"
+    status = main(["calibrate", "lasers", "--session", str(SESSION), "--board", str(BOARD),
+                   "--rig", str(TRUTH), "--out", str(out), "--propose-regions", "1.5",
+                   "--quiet"])  # fmt: skip
+    assert status == 0
+    assert "laser 0 region in cam0: proposed for depths" in capsys.readouterr().out
+    proposed = load_rig_calibration(out / "rig.yaml")
+    for laser in proposed.lasers:
+        assert set(laser.regions) == {"cam0", "cam1"}
+        for region in laser.regions.values():
+            assert 0.2 < region.mask(480, 640).mean() < 0.5
+    session = tmp_path / "scan"
+    shutil.copytree(short_session, session)
+    rig_file = session / "calibration" / "rig.yaml"
+    scanned = load_rig_calibration(rig_file)
+    with_regions = replace(
+        scanned,
+        lasers=tuple(
+            replace(laser, regions=new.regions)
+            for laser, new in zip(scanned.lasers, proposed.lasers, strict=True)
+        ),
+    )
+    before = triangulate_session(session)
+    save_rig_calibration(with_regions, rig_file)
+    after = triangulate_session(session)
+    assert len(before.points) > 5000
+    np.testing.assert_array_equal(after.points.points_mm, before.points.points_mm)
+    assert main(["calibrate", "lasers", "--session", str(SESSION), "--board", str(BOARD),
+                 "--rig", str(TRUTH), "--out", str(tmp_path / "x"), "--propose-regions",
+                 "0.5"]) == 2  # fmt: skip
+    assert "at least 1" in capsys.readouterr().err
+    # calibrated again without proposing, the lasers keep the regions of the rig in force
+    again = tmp_path / "again"
+    assert main(["calibrate", "lasers", "--session", str(SESSION), "--board", str(BOARD),
+                 "--rig", str(out / "rig.yaml"), "--out", str(again), "--quiet"]) == 0  # fmt: skip
+    kept = load_rig_calibration(again / "rig.yaml").lasers[1].regions["cam1"]
+    np.testing.assert_array_equal(kept.vertices_px, proposed.lasers[1].regions["cam1"].vertices_px)

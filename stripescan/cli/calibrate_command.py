@@ -40,6 +40,14 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
         help="the rig in force (default RIG_DIR/rig.yaml, else the session's calibration)",
     )
     parser.add_argument("--fix-aspect-ratio", action="store_true", help="intrinsics with fx = fy")
+    parser.add_argument(
+        "--propose-regions",
+        type=float,
+        metavar="FACTOR",
+        help="lasers step: give each laser an image region per camera, where it can be seen "
+        "from FACTOR times nearer to FACTOR times farther than its stripe was on the board "
+        "(e.g. 1.5; default: keep the rig in force's regions)",
+    )
     parser.add_argument("--quiet", action="store_true", help="no progress on stderr")
     parser.set_defaults(run=run)
 
@@ -88,7 +96,12 @@ def run(args: argparse.Namespace) -> int:
         if not args.quiet:
             print(f"calibrating: {step}", file=sys.stderr)
 
-    data = CalibrationData.open(session, board, fix_aspect_ratio=args.fix_aspect_ratio)
+    data = CalibrationData.open(
+        session,
+        board,
+        fix_aspect_ratio=args.fix_aspect_ratio,
+        region_depth_factor=args.propose_regions,
+    )
     run = calibrate(data, in_force, steps, progress=progress)
     for camera, names in run.not_found.items():
         if names:

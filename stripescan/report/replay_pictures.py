@@ -84,9 +84,7 @@ def draw_replay_pictures(
     return shown
 
 
-def example_stripe(
-    reader: SessionReader, rig: RigCalibration, config: ReplayConfig
-) -> dict | None:
+def example_stripe(reader: SessionReader, rig: RigCalibration, config: ReplayConfig) -> dict | None:
     """The arguments of :func:`pictures.stripe_figure` for the first camera's first laser frame
     of the middle sweep, as the triangulation read it (the laser's intensity, its region): the
     frame, its centres and its rejected lines at their brightest pixel with their reasons; None

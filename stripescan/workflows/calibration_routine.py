@@ -17,8 +17,14 @@ import numpy as np
 
 from stripescan.calibration.handeye import calibrate_handeye
 from stripescan.calibration.intrinsics import IntrinsicsResult, calibrate_intrinsics
+from stripescan.calibration.laser_imaging import ImageRegion, propose_region
 from stripescan.calibration.laser_planes import PlaneView, calibrate_laser_plane
-from stripescan.calibration.rig_calibration import RigCalibration, save_rig_calibration
+from stripescan.calibration.planes import Plane, points_on_plane
+from stripescan.calibration.rig_calibration import (
+    LaserPlane,
+    RigCalibration,
+    save_rig_calibration,
+)
 from stripescan.calibration.stereo import calibrate_stereo
 from stripescan.calibration.targets import Board, ViewSet, board_pose, detect_views
 from stripescan.config.rig_config import load_rig_config
@@ -33,6 +39,8 @@ from stripescan.workflows.calibration_images import (
     session_views,
 )
 from stripescan.workflows.scanning import ScanSummary, scan
+
+REGION_MARGIN_PX = 20.0  # a proposed region reaches this far past where its laser can be seen
 
 
 @dataclass(frozen=True)
@@ -102,6 +110,9 @@ class CalibrationData:
     sweeps: dict[int, dict]
     fix_aspect_ratio: bool = False  # intrinsics with fx = fy
     stripes: StripeSettings = field(default_factory=StripeSettings)  # the laser frames' stripes
+    # Propose each laser's image regions for depths this factor beyond those its stripe was
+    # seen at on the board (None: keep the rig in force's regions).
+    region_depth_factor: float | None = None
     notes: list[str] = field(default_factory=list)  # what the steps chose or left out
 
     @classmethod
@@ -112,9 +123,24 @@ class CalibrationData:
         *,
         fix_aspect_ratio: bool = False,
         stripes: StripeSettings | None = None,
+        region_depth_factor: float | None = None,
     ) -> CalibrationData:
         views, sweeps = session_views(session, board)
-        return cls(session, board, views, sweeps, fix_aspect_ratio, stripes or StripeSettings())
+        return cls(
+            session,
+            board,
+            views,
+            sweeps,
+            fix_aspect_ratio,
+            stripes or StripeSettings(),
+            region_depth_factor,
+        )
+
+    def __post_init__(self) -> None:
+        if self.region_depth_factor is not None and not self.region_depth_factor >= 1.0:
+            raise ValueError(
+                f"the region depth factor must be at least 1, not {self.region_depth_factor}"
+            )
 
     def board_poses(self, rig: RigCalibration) -> list[tuple[FrameRecord, int, np.ndarray]]:
         """Per view the board was found in: its ambient frame, the camera's index in ``rig``
@@ -249,7 +275,53 @@ def lasers_step(
                 "mm",
             ),  # fmt: skip
         ]
-    return replace(rig, lasers=tuple(p.plane for p in planes)), gates
+    in_force = {laser.id: laser for laser in rig.lasers}
+    lasers = []
+    for result in planes:
+        # The new plane keeps how its stripe shows in the images: its intensity, and its
+        # regions unless new ones are proposed.
+        old = in_force[result.plane.id]
+        regions = dict(old.regions)
+        if data.region_depth_factor is not None:
+            regions = _proposed_regions(rig, result.plane, views[result.plane.id], data)
+        lasers.append(replace(result.plane, intensity=old.intensity, regions=regions))
+    return replace(rig, lasers=tuple(lasers)), gates
+
+
+def _proposed_regions(
+    rig: RigCalibration, plane: LaserPlane, views: list[PlaneView], data: CalibrationData
+) -> dict[str, ImageRegion]:
+    """Per camera, where ``plane`` can be seen at depths from the nearest of its stripe's
+    points on the board over ``data.region_depth_factor`` to the farthest times it: the region
+    :func:`propose_region` gives, widened by ``REGION_MARGIN_PX``; a note says which."""
+    regions = {}
+    for k, camera in enumerate(rig.cameras):
+        depths = np.concatenate(
+            [
+                points_on_plane(view.pixels, camera, Plane.z0_of(view.T_cam_board), 0.0)[:, 2]
+                for view in views
+                if view.camera_index == k
+            ]
+            or [np.zeros(0)]
+        )
+        depths = depths[np.isfinite(depths)]
+        if depths.size == 0:
+            continue
+        near = float(depths.min()) / data.region_depth_factor
+        far = float(depths.max()) * data.region_depth_factor
+        region = propose_region(
+            camera,
+            Plane.of(plane, rig.T_sensor_cam[k]),
+            lambda points, near=near, far=far: (points[:, 2] >= near) & (points[:, 2] <= far),
+            margin_px=REGION_MARGIN_PX,
+        )
+        if region is not None:
+            regions[camera.name] = region
+            data.notes.append(
+                f"laser {plane.id} region in {camera.name}: proposed for depths "
+                f"{near:.0f} to {far:.0f} mm"
+            )
+    return regions
 
 
 def handeye_step(
