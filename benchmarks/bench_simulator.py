@@ -28,11 +28,13 @@ SWEEPS = 6
 def _frames(renderer: Renderer, imaging, T: np.ndarray, sweep: int, recast: bool) -> list:
     images = []
     hits = renderer.cast_camera(T, 0)
+    ambient = renderer.radiance(hits, 0, None)
     for slot, laser in enumerate([None, *renderer.lasers_in_world(T)]):
         if recast and slot:
             hits = renderer.cast_camera(T, 0)
-        radiance = renderer.radiance(hits, 0, laser)
-        images.append(imaging.expose(radiance, frame_rng(0, sweep, 0, slot)))
+            ambient = renderer.radiance(hits, 0, None)
+        light = None if laser is None else renderer.radiance(hits, 0, laser)
+        images.append(imaging.expose(ambient, light, frame_rng(0, sweep, 0, slot)))
     return images
 
 

@@ -67,8 +67,10 @@ def simulate(
     imaging = read_imaging(scene.source, scene.imaging)
     poses = scan_path(scene.source, scene.path, rig.T_flange_sensor)
     renderer = Renderer(scene, rig, imaging)
+    pixel_format = "GREY" if imaging.laser_rgb is None else "BGR3"
     cameras = [
-        CameraSpec(c.name, c.width, c.height, "GREY", imaging.exposure_us) for c in rig.cameras
+        CameraSpec(c.name, c.width, c.height, pixel_format, imaging.exposure_us)
+        for c in rig.cameras
     ]
     laser_ids = [p.id for p in rig.lasers]
     truths: list[tuple[int, int, int, StripeTruth]] = []
@@ -77,7 +79,9 @@ def simulate(
     with SessionWriter(
         out, rig_name=rig.name, cameras=cameras, lasers=laser_ids, metadata=metadata
     ) as writer:
-        save_rig_calibration(rig.calibration(), writer.calibration_dir / "rig.yaml")
+        save_rig_calibration(
+            rig.calibration(imaging.laser_intensity()), writer.calibration_dir / "rig.yaml"
+        )
         for sweep, T_world_flange in enumerate(poses):
             position, quaternion = matrix_to_pose(T_world_flange)
             pose = (*position, *quaternion)
@@ -85,11 +89,12 @@ def simulate(
             started = time.perf_counter()
             hits = [renderer.cast_camera(T_world_flange, k) for k in range(len(cameras))]
             render_seconds += time.perf_counter() - started
+            ambient = [renderer.radiance(hits[k], k, None) for k in range(len(cameras))]
             for slot, laser in enumerate([None, *lasers]):
                 for k, spec in enumerate(cameras):
                     started = time.perf_counter()
-                    radiance = renderer.radiance(hits[k], k, laser)
-                    image = imaging.expose(radiance, frame_rng(seed, sweep, k, slot))
+                    light = None if laser is None else renderer.radiance(hits[k], k, laser)
+                    image = imaging.expose(ambient[k], light, frame_rng(seed, sweep, k, slot))
                     render_seconds += time.perf_counter() - started
                     record = writer.write_frame(
                         image,

@@ -172,10 +172,12 @@ class Renderer:
         )
 
     def radiance(self, hits: Hits, camera: int, laser: LaserInWorld | None) -> np.ndarray:
-        """Noiseless image (H, W, DN) of one camera's sub-pixel hits, ambient plus one laser."""
-        light = self.ambient_irradiance(hits)
-        if laser is not None:
-            light = light + self.laser_irradiance(laser, hits)
+        """Noiseless image (H, W, DN) of one camera's sub-pixel hits in the ambient light, or
+        in ``laser``'s light alone."""
+        if laser is None:
+            light = self.ambient_irradiance(hits)
+        else:
+            light = self.laser_irradiance(laser, hits)
         cam = self.rig.cameras[camera]
         n2 = self.imaging.supersample**2
         return (hits.albedo * light).reshape(cam.height, cam.width, n2).mean(axis=2)

@@ -8,13 +8,14 @@ Lengths in mm, angles in degrees.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from stripescan.calibration.camera_model import CameraModel
+from stripescan.calibration.laser_imaging import Intensity
 from stripescan.calibration.rig_calibration import LaserPlane, RigCalibration
 from stripescan.simulator.scan_path import look_at
 from stripescan.utils.validation import FieldError
@@ -78,13 +79,17 @@ class SimulatedRig:
     lasers: tuple[LaserProjector, ...]
     T_flange_sensor: np.ndarray
 
-    def calibration(self) -> RigCalibration:
-        """The true calibration of this head, as the rest of the suite reads it."""
+    def calibration(self, intensity: Intensity | None = None) -> RigCalibration:
+        """The true calibration of this head, as the rest of the suite reads it; ``intensity``
+        is how its colour frames give each laser's stripe (None: grey frames)."""
+        lasers = tuple(p.plane() for p in self.lasers)
+        if intensity is not None:
+            lasers = tuple(replace(laser, intensity=intensity) for laser in lasers)
         return RigCalibration(
             name=self.name,
             cameras=self.cameras,
             T_sensor_cam=self.T_sensor_cam,
-            lasers=tuple(p.plane() for p in self.lasers),
+            lasers=lasers,
             T_flange_sensor=self.T_flange_sensor,
             stripe_orientation="vertical",
         )

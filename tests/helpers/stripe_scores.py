@@ -5,7 +5,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from stripescan.calibration.rig_calibration import load_rig_calibration
 from stripescan.drivers.session import SessionReader
+from stripescan.triangulation.rig_stripes import RigStripes
 from stripescan.triangulation.stripes import Stripe, StripeSettings, extract_stripe
 from tests.helpers.simulated import read_truth
 from tests.helpers.synthetic_stripes import SyntheticStripe
@@ -63,9 +65,36 @@ def score_on_truth(stripe: Stripe, truth: dict | None) -> tuple[np.ndarray, int,
 def fixture_scores(pairs: list, settings: StripeSettings) -> dict[str, float]:
     """RMS and bias (px) over clean rows' centres within 1 px of the truth, the valid fraction
     of clean rows, and the outliers (> 1 px from any true centre) over all valid centres."""
+    return _scores(
+        (extract_stripe(laser, ambient, settings=settings), truth)
+        for laser, ambient, truth in pairs
+    )
+
+
+def session_scores(session: SessionReader, settings: StripeSettings) -> dict[str, float]:
+    """:func:`fixture_scores` of every laser frame of a simulated session, its stripes read as
+    the triangulation reads them (its rig's intensities and regions), and the share of
+    measured lines whose core was clipped."""
+    stripes = RigStripes(load_rig_calibration(session.calibration_dir / "rig.yaml"), settings)
+    truth = read_truth(session)
+    found = []
+    for frames in session.sweeps().values():
+        ambient = {f.camera: session.read_image(f) for f in frames if f.laser == -1}
+        for f in frames:
+            if f.laser >= 0:
+                image = session.read_image(f)
+                stripe = stripes.extract(image, ambient.get(f.camera), f.camera, f.laser)
+                found.append((stripe, truth.get(f.seq)))
+    scores = _scores(found)
+    valid = sum(int(stripe.valid.sum()) for stripe, _ in found)
+    scores["clipped_fraction"] = sum(int(s.clipped[s.valid].sum()) for s, _ in found) / valid
+    scores["median_width_px"] = float(np.nanmedian(np.concatenate([s.width for s, _ in found])))
+    return scores
+
+
+def _scores(found) -> dict[str, float]:
     errors, clean, outliers, valid = [], 0, 0, 0
-    for laser, ambient, truth in pairs:
-        stripe = extract_stripe(laser, ambient, settings=settings)
+    for stripe, truth in found:
         e, n, o = score_on_truth(stripe, truth)
         errors.append(e)
         clean += n
