@@ -21,6 +21,7 @@ MODULES = (
     "benchmarks.bench_drivers",
     "benchmarks.bench_voxels",
     "benchmarks.bench_stripes",
+    "benchmarks.bench_fabscan",
     "benchmarks.bench_triangulation",
     "benchmarks.bench_calibration",
     "benchmarks.bench_gng",
@@ -37,6 +38,14 @@ SUMMARY = (
         "stripes_gaussian_640x480",
     ),
     ("stripe RMS error, gaussian, SNR 40 (px)", "stripes_synthetic_snr40_gaussian_rms"),
+    (
+        "real FabScanPi scan, laser 0 to 1, median (mm; baseline the reference pipeline)",
+        "fabscan_scan_gaussian_median_0_to_1",
+    ),
+    (
+        "real FabScanPi scan, laser 0 points kept (baseline the reference pipeline)",
+        "fabscan_scan_gaussian_points_0",
+    ),
     ("triangulation (points/s)", "triangulation_points_per_s"),
     ("voxel IoU on Fig. 10", "triangulation_voxel_iou"),
     ("GNG at 250 nodes (signals/s)", "gng_signals_per_s_250_nodes"),

@@ -3,7 +3,7 @@ process and on a LocalCluster of this machine's cores, side by side (the ratio i
 speed-up); the cost of the cluster itself — its start-up, and the time a trivial task takes
 through it; and the Fig. 10 session's triangulation serial and in chunks.
 
-Each side runs the batch once to warm up and then three times, and the best of those is
+Each side runs the batch once to warm up and then three times, and the median of those is
 compared, leaving out the imports and numba compilation each process does once; the first
 batch on new workers, which has them (as every `stripescan replay` on a local cluster does),
 is a figure of its own. Without the
@@ -93,7 +93,7 @@ def _batch_seconds(
     sessions: list[Path], out: Path, *, client: Client | None
 ) -> tuple[float, float]:
     """The wall times (s) of the batch of ``sessions``: the first, which warms the processes
-    up (imports, numba compilation), and the best of REPEATS after it (the client, the
+    up (imports, numba compilation), and the median of REPEATS after it (the client, the
     scheduler and the workers share the cores, and the odd run is slowed)."""
     seconds = []
     for run in range(1 + REPEATS):
@@ -104,7 +104,7 @@ def _batch_seconds(
         failed = [outcome.error for outcome in outcomes if outcome.error is not None]
         if failed:
             raise RuntimeError(f"the benchmark's batch failed: {failed}")
-    return seconds[0], min(seconds[1:])
+    return seconds[0], statistics.median(seconds[1:])
 
 
 def _task_overhead(client: Client) -> tuple[float, float]:

@@ -1,7 +1,7 @@
 """Growing Neural Gas speed in signals per second of :class:`GrowingNeuralGas` (draws included),
 on 50,000 points on three faces of a 300 mm cube: a surface, like the voxels GNG models.
 
-The loop runs on one thread, so every figure is one core's; each is the best of five passes.
+The loop runs on one thread, so every figure is one core's; each is the median of five passes.
 
 - ``gng_signals_per_s_250_nodes``: a graph grown with the default parameters to 250 nodes, the
   paper's largest count, with the default ``neighbour_search="auto"``.
@@ -20,6 +20,7 @@ The loop runs on one thread, so every figure is one core's; each is the best of 
 
 from __future__ import annotations
 
+import statistics
 import sys
 import time
 
@@ -34,7 +35,7 @@ HEADLINE_SIGNALS = 400_000  # per pass
 NODE_COUNTS = (100, 200, 250, 300, 500, 1000, 5000, 20_000)
 GROW_LAMBDA = 20
 GRID_SIGNALS = 100_000  # per pass
-# Short passes and the best of several, so a pass another process slows is not the figure.
+# Short passes and the median of several, so a pass another process slows is not the figure.
 PASSES = 5
 MDP_SIGNALS = 1_000  # per pass: MDP does about a thousand signals per second at 250 nodes
 
@@ -48,14 +49,14 @@ def _surface_points() -> np.ndarray:
 
 
 def _signals_per_s(gng: GrowingNeuralGas, points: np.ndarray, signals: int) -> float:
-    """Best of the passes of ``signals`` more signals on the fitted ``gng``."""
+    """The median of the passes of ``signals`` more signals on the fitted ``gng``."""
     gng.partial_fit(points, n_signals=1_000)  # compiled and cached before timing
-    best = 0.0
+    rates = []
     for _ in range(PASSES):
         started = time.perf_counter()
         gng.partial_fit(points, n_signals=signals)
-        best = max(best, signals / (time.perf_counter() - started))
-    return best
+        rates.append(signals / (time.perf_counter() - started))
+    return statistics.median(rates)
 
 
 def _brute_signals(nodes: int) -> int:

@@ -74,15 +74,15 @@ def _one_core() -> Iterator[None]:
 
 
 def _ms_per_frame(extract: Callable[[np.ndarray, np.ndarray], object], pairs: list) -> float:
-    """Best of three passes over the frames, in ms per frame."""
+    """The median of three passes over the frames, in ms per frame."""
     extract(*pairs[0][:2])  # warm-up: caches, lazily built kernels
-    best = np.inf
+    passes = []
     for _ in range(3):
         started = time.perf_counter()
         for laser, ambient, _truth in pairs:
             extract(laser, ambient)
-        best = min(best, (time.perf_counter() - started) / len(pairs))
-    return 1000 * best
+        passes.append((time.perf_counter() - started) / len(pairs))
+    return 1000 * float(np.median(passes))
 
 
 def _speed(pairs: list) -> list[Figure]:

@@ -7,17 +7,25 @@ from dataclasses import dataclass
 
 @dataclass(frozen=True)
 class Figure:
+    """``name: value unit``, and a ``baseline`` measured in the same run where there is one;
+    lower is better (times, errors) unless ``higher_is_better`` (rates, counts)."""
+
     name: str
     value: float
     unit: str
     baseline: float | None = None
+    higher_is_better: bool = False
 
     @property
     def ratio(self) -> float | None:
-        """How many times better than the baseline: baseline / value for times."""
-        if self.baseline is None or self.value == 0:
+        """How many times better than the baseline: baseline / value, or value / baseline
+        where higher is better."""
+        if self.baseline is None:
             return None
-        return self.baseline / self.value
+        top, bottom = (
+            (self.value, self.baseline) if self.higher_is_better else (self.baseline, self.value)
+        )
+        return None if bottom == 0 else top / bottom
 
     def line(self) -> str:
         text = f"{self.name}: {self.value:.4g} {self.unit}"

@@ -69,8 +69,8 @@ def time_mdp(
     on ``points[timed[k]]`` for each row k in turn.
 
     ``points`` (N, D) mm; ``start`` (2,), ``grow`` (G,) and ``timed`` (passes, M) point
-    indices; ``parameters`` the keyword arguments of ``GrowingNeuralGasNode``. Returns the best
-    pass in signals per second and the node count at the end.
+    indices; ``parameters`` the keyword arguments of ``GrowingNeuralGasNode``. Returns the
+    median pass in signals per second and the node count at the end.
     """
     python = mdp_python()
     with tempfile.TemporaryDirectory() as folder:
@@ -95,13 +95,13 @@ def _train(work: Path) -> None:
     parameters = json.loads((work / "parameters.json").read_text())
     node = mdp.nodes.GrowingNeuralGasNode(start_poss=start, **parameters)
     node.train(points[np.load(work / "grow.npy")])
-    best = 0.0
+    rates = []
     for indices in np.load(work / "timed.npy"):
         signals = points[indices]
         started = time.perf_counter()
         node.train(signals)
-        best = max(best, len(signals) / (time.perf_counter() - started))
-    result = {"signals_per_s": best, "nodes": len(node.graph.nodes)}
+        rates.append(len(signals) / (time.perf_counter() - started))
+    result = {"signals_per_s": float(np.median(rates)), "nodes": len(node.graph.nodes)}
     (work / "result.json").write_text(json.dumps(result))
 
 
