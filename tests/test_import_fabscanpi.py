@@ -98,6 +98,19 @@ def test_a_scan_becomes_a_session(tmp_path):
         assert mask[33:35, 29:31].all() and mask[64].any() and not mask[70:].any()
 
 
+def test_an_imported_session_says_where_it_came_from(tmp_path, capsys):
+    scan, config = small_scan(tmp_path)
+    out = tmp_path / "session"
+    assert main(["import", "fabscanpi", str(scan), "--config", str(config), "--out", str(out),
+                 "--quiet"]) == 0  # fmt: skip
+    capsys.readouterr()
+    assert main(["info", str(out)]) == 0
+    assert f"imported by fabscanpi from {scan}, lossy (JPEG) frames" in capsys.readouterr().out
+    main(["replay", str(out), "--out", str(tmp_path / "replay"), "--quiet"])
+    report = (tmp_path / "replay" / "report.md").read_text()
+    assert f"Imported by fabscanpi from {scan}, through a lossy encoding (JPEG)." in report
+
+
 def test_an_undistorting_scanner_keeps_its_distortion(tmp_path):
     scan, config = small_scan(tmp_path, small_config(undistort=True))
     out = tmp_path / "session"
@@ -177,7 +190,8 @@ def test_the_real_scans_lasers_agree_better_than_the_reference(real_session):
     points, median 3.38 and 3.46 mm, p90 7.35 and 6.94 mm (the data set's README: 3.38, 7.36,
     3.46, 6.96 and about 81,000). What is left is mostly the scans themselves: each laser's
     frames are a separate scan, and turning laser 1's by -33° brings its median to 1.8 mm."""
-    result = triangulate_session(real_session, TriangulationSettings(bounds_mm=None))
+    result = triangulate_session(real_session, TriangulationSettings())
+    assert result.clipped > 0.2 * len(result.points)  # measured 30 %: clipped, not dropped
     points, laser = result.points.points_mm, result.points.laser
     ours = cross_laser_agreement(points[laser == 0], points[laser == 1])
     reference = cross_laser_agreement(*reference_scan_points())

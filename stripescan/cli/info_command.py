@@ -33,6 +33,9 @@ def run(args: argparse.Namespace) -> int:
             f"exposure {spec.exposure_us:g} us, {count} frames"
         )
     print(f"  lasers: {', '.join(str(k) for k in session.lasers)}")
+    if session.source is not None:
+        lossy = ", lossy (JPEG) frames" if session.source["lossy"] else ""
+        print(f"  imported by {session.source['importer']} from {session.source['from']}{lossy}")
     for warning in session.warnings:
         print(f"  warning: {warning}")
     return 0 if session.complete else 1

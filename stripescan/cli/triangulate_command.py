@@ -74,6 +74,7 @@ def run(args: argparse.Namespace) -> int:
         f"{len(voxels)} voxels of {settings.lattice.voxel_mm:g} mm with >= {min_hits} "
         f"hits, in {result.seconds:.1f} s"
     )
+    print(f"  measured from a clipped core: {result.clipped} lines")
     for cause, count in sorted(result.rejected.items()):
         print(f"  rejected, {cause}: {count}")
     for gap in result.gaps:

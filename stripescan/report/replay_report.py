@@ -92,6 +92,7 @@ def replay_report(
             "complete": reader.complete,
             "frames": len(reader),
             "sweeps": len(reader.sweeps()),
+            "source": reader.source,
         },
         "config": config.as_dict(),
         "stages": {
@@ -100,6 +101,7 @@ def replay_report(
                 "points": len(triangulation.points),
                 "confirmed": triangulation.confirmed,
                 "seen_by_one_camera": triangulation.seen_once,
+                "clipped_lines": triangulation.clipped,
                 "rejected": dict(sorted(triangulation.rejected.items())),
                 "skipped_frames": [
                     {"seq": gap.seq, "file": gap.file, "reason": gap.reason}
@@ -120,6 +122,14 @@ def replay_report(
     }
 
 
+def _source_line(source: dict | None) -> str:
+    """Where an imported session's frames came from, as a sentence to follow the first."""
+    if source is None:
+        return ""
+    lossy = ", through a lossy encoding (JPEG)" if source["lossy"] else ""
+    return f" Imported by {source['importer']} from {source['from']}{lossy}."
+
+
 def report_markdown(report: dict[str, Any], modelling: Modelling) -> str:
     session, stages = report["session"], report["stages"]
     tri, cad = stages["triangulation"], stages["cad"]
@@ -127,12 +137,13 @@ def report_markdown(report: dict[str, Any], modelling: Modelling) -> str:
         f"# Replay of {session['path']}",
         "",
         f"Rig {session['rig']}, {session['frames']} frames in {session['sweeps']} sweeps "
-        f"(status {session['status']}); {report['software']}.",
+        f"(status {session['status']}); {report['software']}.{_source_line(session['source'])}",
         "",
         "| stage | result | time |",
         "| --- | --- | ---: |",
         f"| triangulation | {tri['frames']} frames → {tri['points']} points "
-        f"({len(tri['skipped_frames'])} frames skipped) | {tri['seconds']:.2f} s |",
+        f"({tri['clipped_lines']} lines from clipped cores, {len(tri['skipped_frames'])} frames "
+        f"skipped) | {tri['seconds']:.2f} s |",
         f"| voxels | {stages['voxels']['occupied']} voxels of "
         f"{stages['voxels']['voxel_mm']:g} mm (≥ {stages['voxels']['min_hits']} hits) | |",
         f"| CAD subtraction | {cad['kept']} obstacle voxels kept, {cad['removed']} removed "

@@ -70,8 +70,9 @@ class FrameGap:
 @dataclass(frozen=True, eq=False)
 class Triangulation:
     """The stage's result: the kept points, the voxel grid they fill, the counts of lines and
-    points dropped, by cause, and the frames skipped (``gaps``: unreadable images, and laser
-    frames whose ambient frame is unreadable), which the rest of the session goes on without."""
+    points dropped, by cause, the lines measured from a clipped core (``clipped``), and the
+    frames skipped (``gaps``: unreadable images, and laser frames whose ambient frame is
+    unreadable), which the rest of the session goes on without."""
 
     points: StripePoints
     grid: VoxelGrid
@@ -81,6 +82,7 @@ class Triangulation:
     seen_once: int
     seconds: float
     gaps: tuple[FrameGap, ...] = ()
+    clipped: int = 0
 
 
 def triangulate_session(
@@ -105,6 +107,7 @@ def triangulate_session(
     stripes = RigStripes(rig, settings.stripes)
     rejected: Counter[str] = Counter()
     verdicts: Counter[int] = Counter()
+    clipped = 0
     kept: list[StripePoints] = []
     gaps: list[FrameGap] = []
     chosen = reader.sweeps()
@@ -116,7 +119,10 @@ def triangulate_session(
         chosen = {sweep: group for sweep, group in chosen.items() if sweep in wanted}
     frames = 0
     for done, frames_of_sweep in enumerate(chosen.values(), start=1):
-        parts = _sweep_points(reader, stripes, frames_of_sweep, settings, rejected, verdicts, gaps)
+        parts, clipped_lines = _sweep_points(
+            reader, stripes, frames_of_sweep, settings, rejected, verdicts, gaps
+        )
+        clipped += clipped_lines
         frames += len(frames_of_sweep)
         if parts:
             points = StripePoints.concatenate(parts)
@@ -134,6 +140,7 @@ def triangulate_session(
         seen_once=verdicts[1],
         seconds=time.perf_counter() - started,
         gaps=tuple(gaps),
+        clipped=clipped,
     )
 
 
@@ -161,6 +168,7 @@ def merge_triangulations(parts: Sequence[Triangulation]) -> Triangulation:
         seen_once=sum(part.seen_once for part in parts),
         seconds=sum(part.seconds for part in parts),
         gaps=tuple(gap for part in parts for gap in part.gaps),
+        clipped=sum(part.clipped for part in parts),
     )
 
 
@@ -172,12 +180,14 @@ def _sweep_points(
     rejected: Counter[str],
     verdicts: Counter[int],
     gaps: list[FrameGap],
-) -> list[StripePoints]:
-    """The world points of one sweep, cross-checked between cameras laser by laser; frames
-    that cannot be used are added to ``gaps``."""
+) -> tuple[list[StripePoints], int]:
+    """The world points of one sweep, cross-checked between cameras laser by laser, and how
+    many of its lines were measured from a clipped core; frames that cannot be used are added
+    to ``gaps``."""
     # Each camera's ambient frame serves all of its laser frames: decode it once.
     ambient = {f.camera: _read_image(reader, f, gaps) for f in frames if f.laser == AMBIENT_LASER}
     rig = stripes.rig
+    clipped = 0
     planes = {plane.id: plane for plane in rig.lasers}
     in_sensor: dict[int, list[tuple[int, FrameRecord, np.ndarray, np.ndarray, np.ndarray]]] = {}
     for frame in frames:
@@ -193,6 +203,7 @@ def _sweep_points(
         k = rig.camera(frame.camera)
         stripe = stripes.extract(image, ambient.get(frame.camera), frame.camera, frame.laser)
         rejected.update(Counter(REJECT_NAMES[r] for r in stripe.reason[~stripe.valid]))
+        clipped += int(np.count_nonzero(stripe.clipped & stripe.valid))
         plane = Plane.of(planes[frame.laser], rig.T_sensor_cam[k])
         points_cam = points_on_plane(
             stripe.pixels(), rig.cameras[k], plane, settings.min_incidence_deg
@@ -233,7 +244,7 @@ def _sweep_points(
                     centre_px=centres[mask],
                 )
             )
-    return parts
+    return parts, clipped
 
 
 def _read_image(
