@@ -7,7 +7,7 @@ inside its cylinder: the median and 90th percentile of their nearest-neighbour d
 other laser's cloud, and how many), the lines kept and rejected by reason, and the stripe
 extraction's frames per second on the scan's 1232 × 1640 colour frames (the median of three
 passes over 20 frames, one core) against the reference's per-frame blur and centre of mass,
-vectorised in numpy, on the same frames.
+vectorised in numpy (``tests.helpers.fabscan.reference_centres``), on the same frames.
 """
 
 from __future__ import annotations
@@ -18,7 +18,6 @@ import time
 from pathlib import Path
 
 import cv2
-import numpy as np
 
 from benchmarks.figures import Figure
 from stripescan.calibration.rig_calibration import load_rig_calibration
@@ -28,24 +27,15 @@ from stripescan.interop.fabscanpi import import_fabscanpi
 from stripescan.triangulation.rig_stripes import RigStripes
 from stripescan.triangulation.stripes import METHODS, StripeSettings
 from stripescan.workflows.session_triangulation import triangulate_session
-from tests.helpers.fabscan import FABSCAN_SCAN, cross_laser_agreement, reference_scan_points
+from tests.helpers.fabscan import (
+    FABSCAN_SCAN,
+    cross_laser_agreement,
+    reference_centres,
+    reference_scan_points,
+)
 
 SPEED_FRAMES = 20
 PASSES = 3
-
-
-def _reference_centres(image: np.ndarray, laser: int) -> np.ndarray:
-    """The reference pipeline's stripe of one turned frame: per row the centre of mass (px)."""
-    red = cv2.GaussianBlur(image[:, :, 2], (5, 5), 0).astype(np.float32)
-    red[red < 25] = 0
-    half = red.shape[1] // 2
-    if laser == 0:
-        red[:, :half] = 0
-    else:
-        red[:, half:] = 0
-    mass = red.sum(axis=1)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return red @ np.arange(red.shape[1], dtype=np.float32) / mass
 
 
 def _extractor(stripes: RigStripes):
@@ -78,7 +68,7 @@ def run() -> list[Figure]:
         step = max(1, len(reader.frames) // SPEED_FRAMES)
         frames = [(reader.read_image(f), f.laser) for f in reader.frames[::step]][:SPEED_FRAMES]
         cv2.setNumThreads(1)
-        reference_fps = _median_fps(_reference_centres, frames)
+        reference_fps = _median_fps(reference_centres, frames)
         for method in METHODS:
             settings = TriangulationSettings(stripes=StripeSettings(method=method))
             result = triangulate_session(reader, settings)

@@ -143,12 +143,28 @@ def cross_laser_agreement(laser0_mm: np.ndarray, laser1_mm: np.ndarray) -> dict[
     }
 
 
-def reference_scan_points() -> tuple[np.ndarray, np.ndarray]:
-    """Each laser's turntable-frame points (N, 3) mm by the data set's plain reference pipeline:
+def reference_centres(image: np.ndarray, laser: int) -> tuple[np.ndarray, np.ndarray]:
+    """The data set's plain reference pipeline on one turned B, G, R frame of laser 0 or 1:
     the red channel, a 5 × 5 Gaussian blur, pixels below 25 DN dropped, per row the centre of
-    mass in the laser's image half (laser 0 the right, laser 1 the left), the ray through it
-    (no undistortion, as the scanner ran) met with the laser's plane, carried onto the
-    turntable and turned back by the frame's angle (1.8° per frame number)."""
+    mass in the laser's image half (laser 0 the right, laser 1 the left). The rows with a
+    centre, and the centres (px)."""
+    red = cv2.GaussianBlur(image[:, :, 2], (5, 5), 0).astype(np.float64)
+    red[red < 25] = 0
+    half = red.shape[1] // 2
+    if laser == 0:
+        red[:, :half] = 0
+    else:
+        red[:, half:] = 0
+    mass = red.sum(axis=1)
+    rows = np.flatnonzero(mass > 0)
+    return rows, red[rows] @ np.arange(red.shape[1]) / mass[rows]
+
+
+def reference_scan_points() -> tuple[np.ndarray, np.ndarray]:
+    """Each laser's turntable-frame points (N, 3) mm by the data set's plain reference
+    pipeline: :func:`reference_centres`, the ray through each centre (no undistortion, as the
+    scanner ran) met with the laser's plane, carried onto the turntable and turned back by the
+    frame's angle (1.8° per frame number)."""
     config = json.loads((FABSCAN_SCAN / "config.json").read_text())["calibration"]
     K = np.array(config["camera_matrix"])
     R, t = np.array(config["platform_rotation"]), np.array(config["platform_translation"])
@@ -159,16 +175,7 @@ def reference_scan_points() -> tuple[np.ndarray, np.ndarray]:
         points = []
         for path in sorted((FABSCAN_SCAN / f"laser{laser}").glob("*.jpg")):
             image = cv2.flip(cv2.transpose(cv2.imread(str(path))), 1)
-            red = cv2.GaussianBlur(image[:, :, 2], (5, 5), 0).astype(np.float64)
-            red[red < 25] = 0
-            half = red.shape[1] // 2
-            if laser == 0:
-                red[:, :half] = 0
-            else:
-                red[:, half:] = 0
-            mass = red.sum(axis=1)
-            rows = np.flatnonzero(mass > 0)
-            u = red[rows] @ np.arange(red.shape[1]) / mass[rows]
+            rows, u = reference_centres(image, laser)
             xy = (np.column_stack((u, rows)) - K[:2, 2]) / np.diag(K)[:2]
             rays = np.column_stack((xy, np.ones(len(xy))))
             on_table = (rays * (distance / (rays @ normal))[:, None] - t) @ R
