@@ -15,9 +15,11 @@ from __future__ import annotations
 import statistics
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import cv2
+import numpy as np
 
 from benchmarks.figures import Figure
 from stripescan.calibration.rig_calibration import load_rig_calibration
@@ -38,12 +40,12 @@ SPEED_FRAMES = 20
 PASSES = 3
 
 
-def _extractor(stripes: RigStripes):
+def _extractor(stripes: RigStripes) -> Callable[[np.ndarray, int], object]:
     """``extract(image, laser)`` of the imported session's one camera, no ambient frames."""
     return lambda image, laser: stripes.extract(image, None, "cam0", laser)
 
 
-def _median_fps(extract, frames: list) -> float:
+def _median_fps(extract: Callable[[np.ndarray, int], object], frames: list) -> float:
     """Frames per second of ``extract(image, laser)`` over ``frames``: the median of passes."""
     extract(*frames[0])  # warm-up: compiled kernels, masks drawn once
     times = []

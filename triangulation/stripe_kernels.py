@@ -5,8 +5,8 @@ along its lines.
 Every kernel works on the H×W background-subtracted image ``difference`` (uint8, DN) with the
 stripe searched along its rows, and reads a line's profile smoothed along the stripe: the
 weighted mean, with the binomial ``smoothing`` weights, of the same column over the line and
-its neighbours (the image's first and last lines use the neighbours they have). Positions
-are in px, pixel k's centre at k.0.
+as many neighbours on each side (fewer at the image's first and last lines, and, for the fits,
+only neighbours that continue the stripe). Positions are in px, pixel k's centre at k.0.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ from numba import njit
 REJECT_OK, REJECT_NO_PEAK, REJECT_SATURATED, REJECT_AMBIGUOUS, REJECT_BAD_FIT = 0, 1, 2, 3, 4
 REJECT_PARTLY_LIT, REJECT_OUTSIDE, REJECT_TOO_WIDE = 5, 6, 7
 
-METHOD_COM, METHOD_GAUSSIAN, METHOD_STEGER = 0, 1, 2
+METHOD_COM, METHOD_GAUSSIAN = 0, 1  # the fits of fit_lines
 
 _LOG_DN = np.log(np.maximum(np.arange(256), 1.0))  # ln of each DN value, by table
 # The Gaussian ridge's basis 1, x, x², y, x y, y² as powers of x and of y.

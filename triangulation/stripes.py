@@ -8,20 +8,25 @@ sub-pixel centre by the chosen method, or a rejection code. Positions are in px 
 pixel-centre convention (pixel k's centre is k.0); intensities in DN.
 
 The stripe sets its own scale: the width is measured on every line (between the interpolated
-half-maximum crossings of its profile), and the com window, the Gaussian fit's reach, Steger's
-smoothing and the ambiguity test all follow it, so a 2 px simulated stripe and a 14 px real
-one are read by the same defaults. The com and Gaussian methods read each line's profile
-smoothed along the stripe over ``line_smoothing`` lines either side (binomial weights), which
-averages the noise of neighbouring lines as Steger's two-dimensional smoothing does.
+half-maximum crossings of its profile, smoothed along the stripe over ``line_smoothing`` lines
+either side with binomial weights, which also averages out speckle), and the com window, the
+Gaussian fit's reach, Steger's smoothing and the ambiguity test all follow it, so a 2 px
+simulated stripe and a 14 px real one are read by the same defaults. The com and Gaussian
+methods use, besides the line, the lines either side that continue its stripe (up to
+``line_smoothing``, each accepted and its middle within ``link_px`` of the one before, as many
+on each side): one line alone cannot beat the Cramér-Rao bound of its own noise, and lines
+across a depth jump or past the stripe's end are not mixed in.
 
 Methods:
-- ``com``: centre of mass of the profile within max(``window_px``, one width) of the stripe's
-  middle (halfway between its half-maximum crossings).
-- ``gaussian``: the vertex of the log-parabola (a Gaussian profile) fitted by weighted least
-  squares to the samples within one width of the stripe's middle, each weighted by its
-  intensity squared, refitted once round the vertex's pixel when it lands more than half a
-  pixel away. On a narrow stripe that is the peak and its two neighbours, and the fit is the
-  classic three-point formula; on a wide one every sample of the profile's core counts.
+- ``com``: centre of mass of the smoothed profile within max(``window_px``, one width) of the
+  stripe's middle (halfway between its half-maximum crossings).
+- ``gaussian``: a Gaussian ridge fitted by weighted least squares, log I = a + b x + c x² +
+  d y + e x y + f y² over the linked lines (x along the line, y across lines), to the samples
+  within ``gaussian_reach`` widths of the middle, each weighted by its intensity squared (and
+  its line's binomial weight): a Gaussian profile whose centre moves linearly and whose height
+  varies from line to line, so a tilted stripe is not widened; the centre on the line is
+  -b / 2c, fitted again round its pixel when it lands more than half a pixel away. On a narrow
+  stripe alone that is the classic three-point formula.
 - ``steger``: Steger's ridge point. The gradient and Hessian of the Gaussian-smoothed difference
   at a pixel give the ridge normal n (the Hessian's eigenvector of its most negative
   eigenvalue) and the ridge's offset t = -(n·∇)/(nᵀHn) along it; the ridge line through that
@@ -34,7 +39,8 @@ Methods:
 A clipped core, where the raw frame is at or above ``saturation_dn`` (the frame's own level for
 grey images, the highest channel the intensity reads for colour ones), is a plateau with no
 peak: the line is sought round the plateau's middle, the Gaussian fit leaves the clipped
-samples out and fits the unclipped flanks, and the line is flagged (``Stripe.clipped``).
+samples out and fits the unclipped flanks (out to one width, two pixels past the plateau at
+least), and the line is flagged (``Stripe.clipped``).
 
 Rejections, never guesses (``reason``, one uint8 code per line):
 ``REJECT_OUTSIDE`` the line has no pixel inside the laser's image region;
@@ -77,7 +83,6 @@ from stripescan.calibration.laser_imaging import Intensity
 from stripescan.triangulation.stripe_kernels import (
     METHOD_COM,
     METHOD_GAUSSIAN,
-    METHOD_STEGER,
     REJECT_AMBIGUOUS,
     REJECT_BAD_FIT,
     REJECT_NO_PEAK,
@@ -93,7 +98,7 @@ from stripescan.triangulation.stripe_kernels import (
 
 METHODS = ("com", "gaussian", "steger")
 ORIENTATIONS = ("vertical", "horizontal")
-_METHOD_CODES = {"com": METHOD_COM, "gaussian": METHOD_GAUSSIAN, "steger": METHOD_STEGER}
+_FITS = {"com": METHOD_COM, "gaussian": METHOD_GAUSSIAN}  # the methods fit_lines does
 
 __all__ = [
     "METHODS",
@@ -340,7 +345,7 @@ def _scan_rows(
             clip,
             settings.saturation_dn,
             smoothing,
-            _METHOD_CODES[settings.method],
+            _FITS[settings.method],
             settings.window_px,
             settings.gaussian_reach,
             settings.link_px,

@@ -31,6 +31,7 @@ from __future__ import annotations
 import json
 import os
 import re
+from collections.abc import Callable
 from pathlib import Path
 
 import cv2
@@ -64,7 +65,7 @@ def import_fabscanpi(
     *,
     degrees_per_frame: float = DEGREES_PER_FRAME,
     region_margin_px: float = REGION_MARGIN_PX,
-    progress=None,
+    progress: Callable[[int, int], None] | None = None,
 ) -> ImportSummary:
     """Import the FabScanPi scan in ``scan_dir`` with the scanner's ``config`` (config.json)
     into the new session ``out``; see the module docstring."""

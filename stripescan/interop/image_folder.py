@@ -23,6 +23,7 @@ import csv
 import math
 import os
 import re
+from collections.abc import Callable
 from pathlib import Path
 
 import cv2
@@ -51,7 +52,7 @@ def import_image_folder(
     camera_info: str | os.PathLike[str],
     planes: str | os.PathLike[str],
     orientation: str = "vertical",
-    progress=None,
+    progress: Callable[[int, int], None] | None = None,
 ) -> ImportSummary:
     """Import the frames of ``folder`` with their ``poses`` (CSV), ``camera_info`` and the
     laser ``planes`` (YAML) into the new session ``out``; see the module docstring."""
