@@ -1,6 +1,10 @@
 """Calibration accuracy: the whole routine on the bundled calibration session against its
 truth, OpenCV's left sample camera against OpenCV's published calibration (the peer, measured
-by OpenCV on the same images), and the FabScanPi's laser 0 against the scanner's own plane."""
+by OpenCV on the same images), the FabScanPi's laser 0 against the scanner's own plane, and
+the hand–eye of a real robot's ChArUco set (eye-to-hand) against the limits of ROS-Industrial's
+own test of that set (its "baseline" here: sqrt(cost per observation) 1.5 px, 6 mm and 1.5°
+between each view's predicted and PnP target pose on average) and its README's base -> camera
+position."""
 
 from __future__ import annotations
 
@@ -11,6 +15,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from benchmarks.figures import Figure
+from stripescan.calibration.handeye import calibrate_handeye
 from stripescan.calibration.intrinsics import calibrate_intrinsics
 from stripescan.calibration.laser_planes import calibrate_laser_plane
 from stripescan.calibration.rig_calibration import load_rig_calibration
@@ -19,6 +24,7 @@ from stripescan.drivers.session import SessionReader
 from stripescan.workflows.calibration_routine import CalibrationData, calibrate
 from tests.conftest import ROOT, SESSIONS, SHARED_DATA
 from tests.helpers.calibration_views import left_views, plane_error
+from tests.helpers.charuco_handeye import BASE_TO_CAMERA_MM, CHARUCO, charuco_views
 from tests.helpers.fabscan import FABSCAN_BOARD, fabscan_camera, load_fabscan_views
 
 SESSION = SESSIONS / "calibration"
@@ -78,5 +84,24 @@ def _real() -> list[Figure]:
     ]
 
 
+def _charuco() -> list[Figure]:
+    if not CHARUCO.is_dir():
+        return []
+    started = time.perf_counter()
+    result = calibrate_handeye(charuco_views(), mount="eye_to_hand")
+    seconds = time.perf_counter() - started
+    off = float(np.linalg.norm(result.T_mount_sensor[:3, 3] - BASE_TO_CAMERA_MM))
+    return [
+        # Ceres's cost per observation: half the squared residuals over their count (u, v apart)
+        Figure("calibration_charuco_sqrt_cost_per_obs", result.rms_px / 2.0, "px", 1.5),
+        Figure("calibration_charuco_pose_error_mean", result.mean_pose_error_mm, "mm", 6.0),
+        Figure("calibration_charuco_pose_error_mean_rotation", result.mean_pose_error_deg, "deg",
+               1.5),
+        Figure("calibration_charuco_base_to_camera_from_reference", off, "mm"),
+        Figure("calibration_charuco_dropped_views", len(result.dropped), "views"),
+        Figure("calibration_charuco_time", seconds, "s"),
+    ]  # fmt: skip
+
+
 def run() -> list[Figure]:
-    return _simulated() + _real()
+    return _simulated() + _real() + _charuco()

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from stripescan.calibration.handeye import calibrate_handeye
+from stripescan.calibration.handeye import HandEyeView, calibrate_handeye
 from stripescan.calibration.intrinsics import IntrinsicsResult, calibrate_intrinsics
 from stripescan.calibration.laser_imaging import ImageRegion, propose_region
 from stripescan.calibration.laser_planes import PlaneView, calibrate_laser_plane
@@ -26,7 +26,7 @@ from stripescan.calibration.rig_calibration import (
     save_rig_calibration,
 )
 from stripescan.calibration.stereo import calibrate_stereo
-from stripescan.calibration.targets import Board, ViewSet, board_pose, detect_views
+from stripescan.calibration.targets import Board, Detection, ViewSet, board_pose, detect_views
 from stripescan.config.rig_config import load_rig_config
 from stripescan.drivers.session import FrameRecord, SessionReader
 from stripescan.drivers.session.session_format import AMBIENT_LASER
@@ -78,6 +78,7 @@ class GateLimits:
     board_spread_deg: float = 10.0
     laser_cameras_deg: float = 0.2
     laser_cameras_mm: float = 0.5
+    handeye_px: float = 1.0
     handeye_mm: float = 1.0
     handeye_deg: float = 0.2
 
@@ -142,17 +143,25 @@ class CalibrationData:
                 f"the region depth factor must be at least 1, not {self.region_depth_factor}"
             )
 
-    def board_poses(self, rig: RigCalibration) -> list[tuple[FrameRecord, int, np.ndarray]]:
+    def board_views(self, rig: RigCalibration) -> list[tuple[FrameRecord, int, Detection]]:
         """Per view the board was found in: its ambient frame, the camera's index in ``rig``
-        and T_cam_board (4x4, mm) through that camera's model."""
-        poses = []
+        and the board's detection."""
+        views = []
         for k, camera in enumerate(rig.cameras):
             found = {d.name: d for d in self.views[camera.name].detections}
             for by_camera in self.sweeps.values():
                 frame = by_camera.get(camera.name, {}).get(AMBIENT_LASER)
                 if frame is not None and frame.file in found:
-                    poses.append((frame, k, board_pose(found[frame.file], camera)))
-        return poses
+                    views.append((frame, k, found[frame.file]))
+        return views
+
+    def board_poses(self, rig: RigCalibration) -> list[tuple[FrameRecord, int, np.ndarray]]:
+        """:meth:`board_views` with T_cam_board (4x4, mm) through the camera's model in place
+        of the detection."""
+        return [
+            (frame, k, board_pose(detection, rig.cameras[k]))
+            for frame, k, detection in self.board_views(rig)
+        ]
 
     def plane_views(self, rig: RigCalibration) -> dict[int, list[PlaneView]]:
         """Per laser, every camera's frames of it in sweeps whose ambient frame shows the
@@ -327,22 +336,29 @@ def _proposed_regions(
 def handeye_step(
     data: CalibrationData, rig: RigCalibration, limits: GateLimits
 ) -> tuple[RigCalibration, list]:
-    """T_flange_sensor from cam0's board poses and the flange poses they were taken at."""
-    flange, target, T_sensor_cam = [], [], []
-    for frame, k, T_cam_board in data.board_poses(rig):
-        flange.append(frame.T_world_flange)
-        target.append(T_cam_board)
-        T_sensor_cam.append(rig.T_sensor_cam[k])
-    result = calibrate_handeye(flange, target, T_sensor_cam)
-    spreads = ", ".join(f"{m} {mm:.3g} mm {deg:.3g}°" for m, (mm, deg) in result.per_method.items())
-    data.notes.append(f"hand-eye: {result.method} chosen; target spread by method: {spreads}")
-    gates = [
-        Gate(
-            f"hand-eye target spread ({result.method})", result.spread_mm, limits.handeye_mm, "mm"
-        ),  # fmt: skip
-        Gate("hand-eye target spread, rotation", result.spread_deg, limits.handeye_deg, "deg"),
+    """T_flange_sensor from every camera's board views and the flange poses they were taken
+    at, refined on the corners' reprojection error (``calibration.handeye``)."""
+    views = [
+        HandEyeView(
+            frame.file, frame.T_world_flange, detection, rig.cameras[k], rig.T_sensor_cam[k]
+        )
+        for frame, k, detection in data.board_views(rig)
     ]
-    return replace(rig, T_flange_sensor=result.T_flange_sensor), gates
+    result = calibrate_handeye(views)
+    starts = ", ".join(
+        f"{name} {before:.3g} -> {after:.3g} px"
+        for name, (before, after) in result.per_method.items()
+    )
+    data.notes.append(f"hand-eye: refined from {result.start}; reprojection RMS by start: {starts}")
+    if result.dropped:
+        data.notes.append(f"hand-eye: outlier views dropped: {', '.join(result.dropped)}")
+    pose_mm, pose_deg = result.mean_pose_error_mm, result.mean_pose_error_deg
+    gates = [
+        Gate("hand-eye reprojection RMS", result.rms_px, limits.handeye_px, "px"),
+        Gate("hand-eye target pose vs PnP, mean", pose_mm, limits.handeye_mm, "mm"),
+        Gate("hand-eye target pose vs PnP, rotation", pose_deg, limits.handeye_deg, "deg"),
+    ]
+    return replace(rig, T_flange_sensor=result.T_mount_sensor), gates
 
 
 STEPS = {

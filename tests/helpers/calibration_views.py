@@ -12,6 +12,7 @@ from stripescan.calibration.laser_planes import PlaneView
 from stripescan.calibration.rig_calibration import LaserPlane, RigCalibration, load_rig_calibration
 from stripescan.calibration.targets import (
     Board,
+    Detection,
     ViewSet,
     board_pose,
     detect,
@@ -45,12 +46,14 @@ def plane_error(fitted: LaserPlane, truth: LaserPlane) -> tuple[float, float]:
 
 @dataclass(frozen=True, eq=False)
 class SimView:
-    """One sweep and camera of the calibration session: the board's detected and true pose in
-    the camera, the flange pose, and the ambient and laser frames (laser id -> image)."""
+    """One sweep and camera of the calibration session: the board's detection and its detected
+    and true pose in the camera, the flange pose, and the ambient and laser frames (laser id
+    -> image)."""
 
     name: str
     camera_index: int
     T_world_flange: np.ndarray
+    detection: Detection
     T_cam_board: np.ndarray
     T_cam_board_true: np.ndarray
     ambient: np.ndarray
@@ -81,6 +84,7 @@ def calibration_session() -> tuple[RigCalibration, list[SimView]]:
                     name=detection.name,
                     camera_index=k,
                     T_world_flange=frame.T_world_flange,
+                    detection=detection,
                     T_cam_board=board_pose(detection, rig.cameras[k]),
                     T_cam_board_true=invert(T_world_cam) @ T_world_board,
                     ambient=ambient,
