@@ -66,7 +66,12 @@ STRIPE_ORIENTATIONS = ("vertical", "horizontal")
 # save_rig_calibration writes each camera to "<name>.yaml" beside rig.yaml, so a name must be a
 # plain file name: no separators, no leading dot (hidden files, "..").
 _FILE_SAFE_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]*")
-_FILE_SAFE_EXPECTED = "a name usable in file names (letters, digits, _ . -; not first . or -)"
+FILE_NAME_EXPECTED = "a plain name usable in file names (letters, digits, _ . -; not first . or -)"
+
+
+def is_file_name(name: object) -> bool:
+    """Whether ``name`` is a camera name a file can be named by: no path in it."""
+    return isinstance(name, str) and _FILE_SAFE_NAME.fullmatch(name) is not None
 _TOP_KEYS = ("format_version", "name", "cameras", "lasers", "T_flange_sensor", "stripe_orientation")
 _LASER_KEYS = ("id", "normal", "offset_mm", "intensity", "regions")
 
@@ -158,8 +163,8 @@ class RigCalibration:
             raise FieldError("cameras", "one or more cameras (CameraModel)", repr(cameras))
         names = [camera.name for camera in cameras]
         for k, name in enumerate(names):
-            if not _FILE_SAFE_NAME.fullmatch(name):
-                raise FieldError(f"cameras[{k}].name", _FILE_SAFE_EXPECTED, name)
+            if not is_file_name(name):
+                raise FieldError(f"cameras[{k}].name", FILE_NAME_EXPECTED, name)
             if name in names[:k]:
                 raise FieldError(f"cameras[{k}].name", "a name no other camera has", name)
         if len(self.T_sensor_cam) != len(cameras):

@@ -16,14 +16,15 @@ from stripescan.calibration.targets import load_board
 from stripescan.cli import main
 from stripescan.drivers.emulator.board_emulator import BoardEmulator
 from stripescan.drivers.session import SessionReader
+from stripescan.workflows.calibration_gates import GateLimits, load_gate_limits
+from stripescan.workflows.calibration_output import file_run, run_outcome
 from stripescan.workflows.calibration_routine import (
     CalibrationData,
-    GateLimits,
     calibrate,
-    write_rig,
 )
 from stripescan.workflows.session_triangulation import triangulate_session
 from tests.conftest import ROOT, SESSIONS, SHARED_DATA
+from tests.helpers.fabscan import FABSCAN
 
 SESSION = SESSIONS / "calibration"
 BOARD = ROOT / "fixtures" / "boards" / "calibration-chessboard.yaml"
@@ -80,9 +81,13 @@ def test_a_failed_gate_writes_nothing(tmp_path, capsys):
     )
     assert not run.passed
     assert "FAIL" in run.table() and "cam0 reprojection RMS" in run.table()
-    with pytest.raises(ValueError, match="not written: the calibration failed its gates"):
-        write_rig(run, tmp_path / "rig")
-    assert not (tmp_path / "rig").exists()
+
+    def write(folder):
+        raise AssertionError("a failed run is not written")
+
+    filed = file_run(tmp_path / "rig", run_outcome(run, data, ("intrinsics",)), write, [])
+    assert filed.written == () and filed.history is None
+    assert [p.name for p in (tmp_path / "rig").iterdir()] == ["reports"]
 
 
 def test_a_bad_board_file_is_a_clear_error(tmp_path, capsys):
@@ -180,3 +185,82 @@ def test_the_lasers_step_proposes_regions_that_keep_every_scan_point(
                  "--rig", str(out / "rig.yaml"), "--out", str(again), "--quiet"]) == 0  # fmt: skip
     kept = load_rig_calibration(again / "rig.yaml").lasers[1].regions["cam1"]
     np.testing.assert_array_equal(kept.vertices_px, proposed.lasers[1].regions["cam1"].vertices_px)
+
+
+# --- gates, reports, history --------------------------------------------------------------------
+
+
+def test_print_gates_writes_every_default_with_its_reason(tmp_path, capsys):
+    assert main(["calibrate", "--print-gates"]) == 0
+    text = capsys.readouterr().out
+    (tmp_path / "gates.yaml").write_text(text)
+    assert load_gate_limits(tmp_path / "gates.yaml") == GateLimits()
+    assert "# corner reprojection RMS of one camera" in text and "handeye_mm: 6" in text
+
+
+def test_pixel_gates_scale_with_the_image():
+    limits = GateLimits()
+    assert limits.px("intrinsics_rms_px", 640, 480) == pytest.approx(0.5)
+    assert limits.px("intrinsics_rms_px", 1640, 1232) == pytest.approx(1.282, abs=1e-3)
+
+
+def test_a_failed_gate_writes_a_report_and_nothing_else_unless_accepted(tmp_path, capsys):
+    gates = tmp_path / "gates.yaml"
+    gates.write_text("format_version: 1\nintrinsics_rms_px: 0.01\n")
+    out = tmp_path / "rig"
+    args = ["calibrate", "intrinsics", "--session", str(SESSION), "--board", str(BOARD),
+            "--rig", str(TRUTH), "--out", str(out), "--gates", str(gates), "--quiet"]  # fmt: skip
+    assert main(args) == 1
+    printed = capsys.readouterr()
+    assert "cam0: 640 x 480 px, fx 5" in printed.out  # what was found, though it failed
+    assert "FAIL" in printed.out and "nothing was written" in printed.err
+    (report,) = (out / "reports").iterdir()
+    assert sorted(p.name for p in out.iterdir()) == ["reports"]
+    content = yaml.safe_load((report / "report.yaml").read_text())
+    assert content["passed"] is False and content["written"] == []
+    assert {g["quantity"]: g["passed"] for g in content["gates"]}["cam0 reprojection RMS"] is False
+    assert sorted(p.name for p in report.iterdir()) == [
+        "coverage-cam0.png", "coverage-cam1.png", "report.md", "report.yaml", "residuals.png",
+    ]  # fmt: skip
+    assert "A gate failed: nothing was written" in (report / "report.md").read_text()
+    assert main([*args, "--accept"]) == 0
+    assert (out / "rig.yaml").is_file() and (out / "cam0.yaml").is_file()
+    reports = sorted((out / "reports").iterdir())
+    accepted = yaml.safe_load((reports[-1] / "report.yaml").read_text())
+    assert accepted["accepted"] is True and len(accepted["written"]) == 3
+
+
+def test_a_new_rig_keeps_the_one_it_replaces_in_history(tmp_path, capsys):
+    out = tmp_path / "rig"
+    args = ["calibrate", "lasers", "--session", str(SESSION), "--board", str(BOARD),
+            "--out", str(out), "--quiet"]  # fmt: skip
+    assert main([*args, "--rig", str(TRUTH)]) == 0
+    first = {name: (out / name).read_bytes() for name in ("rig.yaml", "cam0.yaml", "cam1.yaml")}
+    capsys.readouterr()
+    assert main(args) == 0  # from RIG_DIR/rig.yaml, now in force
+    assert "the files replaced are in" in capsys.readouterr().out
+    (history,) = (out / "history").iterdir()
+    assert {name: (history / name).read_bytes() for name in first} == first
+
+
+def test_a_camera_name_is_a_plain_name(tmp_path, capsys):
+    status = main(["calibrate", "intrinsics", "--images", str(tmp_path), "--camera", "../cam0",
+                   "--board", str(BOARD), "--out", str(tmp_path / "rig")])  # fmt: skip
+    assert status == 2 and "--camera" in capsys.readouterr().err
+    assert not (tmp_path / "rig").exists()
+
+
+@pytest.mark.skipif(not FABSCAN.is_dir(), reason="real FabScanPi frames not found")
+def test_a_real_1640_by_1232_camera_passes_the_default_gates(tmp_path, capsys):
+    """The FabScanPi's 17 chessboard views: 0.77 px RMS, a good figure at that resolution,
+    against a limit of 1.28 px there (0.5 px at 640 x 480); the focal lengths within 0.2 % of
+    the scanner's own calibration (fx 1319.60, fy 1322.35 for its turned frames, so fy and fx
+    of the frames as stored)."""
+    board = tmp_path / "board.yaml"
+    board.write_text("kind: chessboard\ninner_corners: [10, 8]\nsquare_mm: 7\n")
+    status = main(["calibrate", "intrinsics", "--images", str(FABSCAN / "images"), "--camera",
+                   "fabscan", "--board", str(board), "--out", str(tmp_path / "rig")])  # fmt: skip
+    assert status == 0, capsys.readouterr()
+    camera = read_camera_info(tmp_path / "rig" / "fabscan.yaml")
+    assert camera.K[1, 1] == pytest.approx(1319.60, rel=0.002)
+    assert camera.K[0, 0] == pytest.approx(1322.35, rel=0.002)

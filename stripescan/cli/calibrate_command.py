@@ -16,10 +16,15 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
         help="calibrate the rig from a recorded calibration session",
         description="Run a calibration step (intrinsics, stereo, lasers, handeye) or all four "
         "in order on a recorded calibration session, starting from the rig in force, and print "
-        "each quality figure with its gate. The rig is written to RIG_DIR (rig.yaml and one "
-        "camera_info per camera) only when every gate passes; otherwise exit 1.",
+        "what it found and each quality figure with its gate. The rig is written to RIG_DIR "
+        "(rig.yaml and one camera_info per camera) only when every gate passes (or with "
+        "--accept), the files it replaces kept in RIG_DIR/history/<time>/; otherwise exit 1. "
+        "Every run's report goes to RIG_DIR/reports/<time>/.",
     )
-    parser.add_argument("step", choices=(*STEPS, "all"))
+    parser.add_argument("step", nargs="?", choices=(*STEPS, "all"))
+    parser.add_argument(
+        "--print-gates", action="store_true", help="print every gate's default and why, and exit"
+    )
     parser.add_argument("--session", type=Path, help="the calibration session")
     parser.add_argument("--images", type=Path, metavar="DIR", help="intrinsics from a folder")
     parser.add_argument("--camera", help="the camera's name, with --images")
@@ -31,8 +36,16 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("--sweeps", type=int, help="with --capture: board poses to record")
     parser.add_argument("--laser-port", metavar="PORT", help="with --capture: the board's port")
-    parser.add_argument("--board", type=Path, required=True, metavar="BOARD.yaml", help="target")
-    parser.add_argument("--out", type=Path, required=True, metavar="RIG_DIR", help="rig folder")
+    parser.add_argument("--board", type=Path, metavar="BOARD.yaml", help="target")
+    parser.add_argument("--out", type=Path, metavar="RIG_DIR", help="rig folder")
+    parser.add_argument(
+        "--gates", type=Path, metavar="GATES.yaml", help="the gates' limits (default: built in)"
+    )
+    parser.add_argument(
+        "--accept",
+        action="store_true",
+        help="write the calibration even when a gate fails (the report says so)",
+    )
     parser.add_argument(
         "--rig",
         type=Path,
@@ -57,17 +70,25 @@ def run(args: argparse.Namespace) -> int:
     from stripescan.calibration.targets import load_board
     from stripescan.cli.progress import ProgressBar
     from stripescan.drivers.session import SessionReader
+    from stripescan.workflows.calibration_gates import GateLimits, gates_text, load_gate_limits
+    from stripescan.workflows.calibration_output import file_run, rig_files, run_outcome
     from stripescan.workflows.calibration_routine import (
         CalibrationData,
         calibrate,
         capture_session,
         rig_in_force_path,
-        write_rig,
     )
 
+    if args.print_gates:
+        print(gates_text(), end="")
+        return 0
+    if args.step is None or args.board is None or args.out is None:
+        print("stripescan calibrate: give STEP, --board and --out", file=sys.stderr)
+        return 2
     board = load_board(args.board)
+    limits = GateLimits() if args.gates is None else load_gate_limits(args.gates)
     if args.images is not None:
-        return _calibrate_folder(args, board)
+        return _calibrate_folder(args, board, limits)
     if args.capture is not None:
         summary = capture_session(
             args.capture,
@@ -102,27 +123,48 @@ def run(args: argparse.Namespace) -> int:
         fix_aspect_ratio=args.fix_aspect_ratio,
         region_depth_factor=args.propose_regions,
     )
-    run = calibrate(data, in_force, steps, progress=progress)
-    for camera, names in run.not_found.items():
+    run = calibrate(data, in_force, steps, limits, progress=progress)
+    outcome = run_outcome(run, data, steps)
+
+    def write(rig_dir: Path) -> list[Path]:
+        from stripescan.calibration.rig_calibration import save_rig_calibration
+
+        save_rig_calibration(run.rig, rig_dir / "rig.yaml")
+        return [rig_dir / "rig.yaml", *(rig_dir / f"{c.name}.yaml" for c in run.rig.cameras)]
+
+    replaces = rig_files(args.out, [camera.name for camera in run.rig.cameras])
+    filed = file_run(
+        args.out, outcome, write, replaces, in_force=str(in_force_path), accept=args.accept
+    )
+    return _report(outcome, filed, in_force_path)
+
+
+def _report(outcome, filed, in_force: Path | str | None) -> int:
+    """Print what a run found, its gates and where it went; the exit status (1: not written)."""
+    for line in outcome.found:
+        print(f"  {line}")
+    for camera, names in outcome.not_found.items():
         if names:
             print(f"  {camera}: board not found in {', '.join(names)}")
-    for note in run.notes:
+    for note in outcome.notes:
         print(f"  {note}")
-    print(run.table())
-    if not run.passed:
-        print(
-            f"stripescan calibrate: a gate failed; {in_force_path} stays in force "
-            f"and nothing was written to {args.out}",
-            file=sys.stderr,
-        )
+    print("\n".join(gate.row() for gate in outcome.gates))
+    print(f"report: {filed.report}")
+    if not filed.written:
+        kept = f"{in_force} stays in force and " if in_force else ""
+        print(f"stripescan calibrate: a gate failed; {kept}nothing was written", file=sys.stderr)
         return 1
-    print(f"wrote {write_rig(run, args.out)} (steps: {', '.join(steps)}; from {in_force_path})")
+    if not outcome.passed:
+        print("stripescan calibrate: a gate failed; written anyway (--accept)", file=sys.stderr)
+    kept = f"; the files replaced are in {filed.history}" if filed.history else ""
+    print(f"wrote {', '.join(str(path) for path in filed.written)}{kept}")
     return 0
 
 
-def _calibrate_folder(args: argparse.Namespace, board: object) -> int:
+def _calibrate_folder(args: argparse.Namespace, board: object, limits) -> int:
     """``calibrate intrinsics --images DIR --camera NAME``: one camera_info file."""
     from stripescan.calibration.camera_info import write_camera_info
+    from stripescan.workflows.calibration_output import file_run, folder_outcome
     from stripescan.workflows.calibration_routine import folder_intrinsics
 
     if args.step != "intrinsics" or not args.camera:
@@ -131,20 +173,15 @@ def _calibrate_folder(args: argparse.Namespace, board: object) -> int:
             file=sys.stderr,
         )
         return 2
-    result, gates = folder_intrinsics(
-        args.images, board, args.camera, fix_aspect_ratio=args.fix_aspect_ratio
+    result, gates, views = folder_intrinsics(
+        args.images, board, args.camera, fix_aspect_ratio=args.fix_aspect_ratio, limits=limits
     )
-    if result.not_found:
-        print(f"  board not found in {', '.join(result.not_found)}")
-    if result.dropped:
-        print(f"  outlier views dropped: {', '.join(result.dropped)}")
-    print("\n".join(gate.row() for gate in gates))
-    if not all(gate.passed for gate in gates):
-        print(
-            f"stripescan calibrate: a gate failed; nothing written to {args.out}", file=sys.stderr
-        )
-        return 1
-    args.out.mkdir(parents=True, exist_ok=True)
-    write_camera_info(result.camera, args.out / f"{args.camera}.yaml")
-    print(f"wrote {args.out / f'{args.camera}.yaml'}")
-    return 0
+    name = f"{args.camera}.yaml"
+
+    def write(rig_dir: Path) -> list[Path]:
+        write_camera_info(result.camera, rig_dir / name)
+        return [rig_dir / name]
+
+    outcome = folder_outcome(result, gates, views)
+    filed = file_run(args.out, outcome, write, [name], accept=args.accept)
+    return _report(outcome, filed, None)

@@ -9,6 +9,7 @@ the rig in force is only replaced, as a whole, when every gate passes.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -21,9 +22,10 @@ from stripescan.calibration.laser_imaging import ImageRegion, propose_region
 from stripescan.calibration.laser_planes import PlaneView, calibrate_laser_plane
 from stripescan.calibration.planes import Plane, points_on_plane
 from stripescan.calibration.rig_calibration import (
+    FILE_NAME_EXPECTED,
     LaserPlane,
     RigCalibration,
-    save_rig_calibration,
+    is_file_name,
 )
 from stripescan.calibration.stereo import calibrate_stereo
 from stripescan.calibration.targets import Board, Detection, ViewSet, board_pose, detect_views
@@ -32,6 +34,8 @@ from stripescan.drivers.session import FrameRecord, SessionReader
 from stripescan.drivers.session.session_format import AMBIENT_LASER
 from stripescan.triangulation.rig_stripes import RigStripes
 from stripescan.triangulation.stripes import StripeSettings
+from stripescan.utils.validation import FieldError
+from stripescan.workflows.calibration_gates import Gate, GateLimits
 from stripescan.workflows.calibration_images import (
     CORNER_DETECTOR,
     images_from_folder,
@@ -41,46 +45,6 @@ from stripescan.workflows.calibration_images import (
 from stripescan.workflows.scanning import ScanSummary, scan
 
 REGION_MARGIN_PX = 20.0  # a proposed region reaches this far past where its laser can be seen
-
-
-@dataclass(frozen=True)
-class Gate:
-    """One quality figure of a calibration and the limit it must keep (``at_most`` or not)."""
-
-    quantity: str
-    value: float
-    limit: float
-    unit: str
-    at_most: bool = True
-
-    @property
-    def passed(self) -> bool:
-        if not np.isfinite(self.value):
-            return False
-        return self.value <= self.limit if self.at_most else self.value >= self.limit
-
-    def row(self) -> str:
-        sign = "<=" if self.at_most else ">="
-        verdict = "pass" if self.passed else "FAIL"
-        value = f"{self.value:>10.4g} {self.unit:<4}"
-        return f"{self.quantity:<40} {value} {sign} {self.limit:<8g} {verdict}"
-
-
-@dataclass(frozen=True)
-class GateLimits:
-    """The default limits of the quality gates (px, mm, deg, fractions)."""
-
-    intrinsics_rms_px: float = 0.5
-    coverage: float = 0.2
-    stereo_rms_px: float = 1.0
-    epipolar_px: float = 0.5
-    laser_residual_mm: float = 0.3
-    board_spread_deg: float = 10.0
-    laser_cameras_deg: float = 0.2
-    laser_cameras_mm: float = 0.5
-    handeye_px: float = 1.0
-    handeye_mm: float = 1.0
-    handeye_deg: float = 0.2
 
 
 @dataclass(frozen=True)
@@ -115,6 +79,8 @@ class CalibrationData:
     # seen at on the board (None: keep the rig in force's regions).
     region_depth_factor: float | None = None
     notes: list[str] = field(default_factory=list)  # what the steps chose or left out
+    # per-view residuals the steps found, for the report: what -> view name -> RMS px
+    per_view_px: dict[str, dict[str, float]] = field(default_factory=dict)
 
     @classmethod
     def open(
@@ -190,11 +156,13 @@ class CalibrationData:
 
 
 def intrinsics_gates(result: IntrinsicsResult, limits: GateLimits) -> list[Gate]:
-    """The gates of one camera's intrinsics: reprojection RMS and image coverage."""
-    name = result.camera.name
+    """The gates of one camera's intrinsics: reprojection RMS (its limit scaled to the
+    camera's image) and image coverage."""
+    camera = result.camera
+    rms_limit = limits.px("intrinsics_rms_px", camera.width, camera.height)
     return [
-        Gate(f"{name} reprojection RMS", result.rms_px, limits.intrinsics_rms_px, "px"),
-        Gate(f"{name} image coverage", result.coverage, limits.coverage, "", False),
+        Gate(f"{camera.name} reprojection RMS", result.rms_px, rms_limit, "px"),
+        Gate(f"{camera.name} image coverage", result.coverage, limits.coverage, "", False),
     ]
 
 
@@ -204,12 +172,15 @@ def folder_intrinsics(
     name: str,
     *,
     fix_aspect_ratio: bool = False,
-    limits: GateLimits = GateLimits(),
-) -> tuple[IntrinsicsResult, list[Gate]]:
-    """One camera's intrinsics from a folder of board images, and their gates."""
+    limits: GateLimits = GateLimits(),  # noqa: B008 - frozen, so a safe default
+) -> tuple[IntrinsicsResult, list[Gate], ViewSet]:
+    """One camera's intrinsics from a folder of board images, their gates, and the board's
+    detections. ``name`` names its camera_info file: a plain file name (FieldError else)."""
+    if not is_file_name(name):
+        raise FieldError("--camera", FILE_NAME_EXPECTED, repr(name))
     views = detect_views(board, images_from_folder(folder), chessboard_method=CORNER_DETECTOR)
     result = calibrate_intrinsics(views, name, fix_aspect_ratio=fix_aspect_ratio)
-    return result, intrinsics_gates(result, limits)
+    return result, intrinsics_gates(result, limits), views
 
 
 def intrinsics_step(
@@ -227,6 +198,7 @@ def intrinsics_step(
             data.notes.append(f"{model.name}: outlier views dropped: {', '.join(result.dropped)}")
         kept = tuple(d for d in data.views[model.name].detections if d.name not in result.dropped)
         data.views[model.name] = replace(data.views[model.name], detections=kept)
+        data.per_view_px[f"{model.name} intrinsics"] = result.per_view_px
         gates += intrinsics_gates(result, limits)
     return replace(rig, cameras=tuple(cameras)), gates
 
@@ -243,9 +215,10 @@ def stereo_step(
         camera1,
         pair_names=pairs_from_session(data.session, camera0.name, camera1.name),
     )
+    size = (camera0.width, camera0.height)
     gates = [
-        Gate("stereo reprojection RMS", stereo.rms_px, limits.stereo_rms_px, "px"),
-        Gate("stereo epipolar error", stereo.epipolar_px, limits.epipolar_px, "px"),
+        Gate("stereo reprojection RMS", stereo.rms_px, limits.px("stereo_rms_px", *size), "px"),
+        Gate("stereo epipolar error", stereo.epipolar_px, limits.px("epipolar_px", *size), "px"),
     ]
     T_sensor_cam = (rig.T_sensor_cam[0], rig.T_sensor_cam[0] @ stereo.T_cam0_cam1)
     return replace(rig, T_sensor_cam=T_sensor_cam), gates
@@ -352,9 +325,12 @@ def handeye_step(
     data.notes.append(f"hand-eye: refined from {result.start}; reprojection RMS by start: {starts}")
     if result.dropped:
         data.notes.append(f"hand-eye: outlier views dropped: {', '.join(result.dropped)}")
+    data.per_view_px["hand-eye"] = result.per_view_px
     pose_mm, pose_deg = result.mean_pose_error_mm, result.mean_pose_error_deg
+    widest = max(rig.cameras, key=lambda camera: math.hypot(camera.width, camera.height))
+    rms_limit = limits.px("handeye_px", widest.width, widest.height)
     gates = [
-        Gate("hand-eye reprojection RMS", result.rms_px, limits.handeye_px, "px"),
+        Gate("hand-eye reprojection RMS", result.rms_px, rms_limit, "px"),
         Gate("hand-eye target pose vs PnP, mean", pose_mm, limits.handeye_mm, "mm"),
         Gate("hand-eye target pose vs PnP, rotation", pose_deg, limits.handeye_deg, "deg"),
     ]
@@ -373,7 +349,7 @@ def calibrate(
     data: CalibrationData,
     in_force: RigCalibration,
     steps: tuple[str, ...] = tuple(STEPS),
-    limits: GateLimits = GateLimits(),
+    limits: GateLimits = GateLimits(),  # noqa: B008 - frozen, so a safe default
     progress: Callable[[str], None] | None = None,
 ) -> CalibrationRun:
     """Run ``steps`` in order, each on the rig the ones before produced, starting from the rig
@@ -386,17 +362,6 @@ def calibrate(
         gates += found
     not_found = {name: view_set.not_found for name, view_set in data.views.items()}
     return CalibrationRun(rig, tuple(gates), not_found, tuple(data.notes))
-
-
-def write_rig(run: CalibrationRun, out: str | Path) -> Path:
-    """Write the rig of a passed run into ``out`` (rig.yaml and one camera_info per camera)."""
-    if not run.passed:
-        failed = ", ".join(g.quantity for g in run.gates if not g.passed)
-        raise ValueError(f"{out}: not written: the calibration failed its gates ({failed})")
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    save_rig_calibration(run.rig, out / "rig.yaml")
-    return out / "rig.yaml"
 
 
 def rig_in_force_path(

@@ -11,7 +11,9 @@ session is only ever renamed into a path that does not exist or is an empty fold
 
 from __future__ import annotations
 
+import datetime
 import hashlib
+import itertools
 import os
 import shutil
 import tempfile
@@ -61,6 +63,21 @@ def check_output(out: Path, fingerprint: str) -> None:
             f"{out}: holds the results of another session (fingerprint {held}, this one "
             f"{fingerprint}); choose another --out or remove it"
         )
+
+
+def new_dated_folder(parent: Path) -> Path:
+    """A new folder in ``parent`` named by the UTC time (``20261218T190512Z``; ``-2``, ``-3``
+    … after it when one of that second is there), created exclusively."""
+    stamp = datetime.datetime.now(datetime.UTC).strftime("%Y%m%dT%H%M%SZ")
+    parent.mkdir(parents=True, exist_ok=True)
+    for k in itertools.count(1):
+        folder = parent / (stamp if k == 1 else f"{stamp}-{k}")
+        try:
+            folder.mkdir()
+        except FileExistsError:
+            continue
+        return folder
+    raise AssertionError("unreachable")  # itertools.count never ends
 
 
 def check_new_folder(out: Path) -> None:
