@@ -72,6 +72,8 @@ FILE_NAME_EXPECTED = "a plain name usable in file names (letters, digits, _ . -;
 def is_file_name(name: object) -> bool:
     """Whether ``name`` is a camera name a file can be named by: no path in it."""
     return isinstance(name, str) and _FILE_SAFE_NAME.fullmatch(name) is not None
+
+
 _TOP_KEYS = ("format_version", "name", "cameras", "lasers", "T_flange_sensor", "stripe_orientation")
 _LASER_KEYS = ("id", "normal", "offset_mm", "intensity", "regions")
 
