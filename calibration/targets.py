@@ -12,7 +12,10 @@ agree across views of similar roll and across the two cameras of a rig; it canno
 physical end of the board is which. That is enough for intrinsics (``calibrateCamera`` takes each
 view's pose as free) and for laser planes (only the board's plane matters); stereo checks each
 pair itself (``calibration.stereo``). ChArUco corners carry their marker ids and have no such
-ambiguity.
+ambiguity, and neither has ROS-Industrial's modified circle grid (``modified_circles``), whose
+one larger dot marks the origin: corner 0 is that dot whatever the view, x runs along its row
+and y along its column, and on a square grid x and y are told apart by keeping z into the board,
+away from the camera. Both fix the board's frame for hand–eye and stereo across any views.
 """
 
 from __future__ import annotations
@@ -29,7 +32,7 @@ from stripescan.utils.yaml_fields import FieldReader
 
 from .camera_model import CameraModel
 
-BOARD_KINDS = ("chessboard", "charuco", "circles", "asymmetric_circles")
+BOARD_KINDS = ("chessboard", "charuco", "circles", "asymmetric_circles", "modified_circles")
 
 #: Kinds whose grid maps onto itself under a half turn (id k <-> N-1-k).
 HALF_TURN_SYMMETRIC = ("chessboard", "circles")
@@ -51,11 +54,12 @@ class Board:
     """A planar calibration target.
 
     ``inner_corners`` is (columns, rows): inner corners of a chessboard, squares - 1 of a ChArUco
-    board, dots of a circle grid. ``square_mm`` is the square side (mm) or, for circle grids, the
-    dot pitch: the spacing of neighbouring dots along a column (an asymmetric grid's dots in one
-    row are 2 * square_mm apart, its rows square_mm apart and offset by square_mm, as in OpenCV's
-    calibration sample). ``marker_mm`` and ``dictionary`` (an OpenCV name such as
-    "DICT_4X4_50") are for ChArUco only.
+    board (OpenCV's ``CharucoBoard((columns + 1, rows + 1), …)``), dots of a circle grid (a
+    modified circle grid's larger origin dot among them). ``square_mm`` is the square side (mm)
+    or, for circle grids, the dot pitch: the spacing of neighbouring dots along a column (an
+    asymmetric grid's dots in one row are 2 * square_mm apart, its rows square_mm apart and
+    offset by square_mm, as in OpenCV's calibration sample). ``marker_mm`` and ``dictionary``
+    (an OpenCV name such as "DICT_4X4_50") are for ChArUco only.
     """
 
     kind: str
@@ -170,6 +174,52 @@ def _canonical_order(board: Board, points: np.ndarray) -> np.ndarray:
     return points
 
 
+def _from_the_big_dot(
+    grey: np.ndarray, size: tuple[int, int], points: np.ndarray
+) -> np.ndarray | None:
+    """A modified circle grid's dots (N, 2) px, as found row by row, reordered so that the
+    larger dot at one of the four corners is first, x along its row and y down its column;
+    on a square grid, x and y chosen so that z = x × y points into the image (away from the
+    camera). None when no corner dot is clearly the largest."""
+    columns, rows = size
+    grid = points.reshape(rows, columns, 2)
+    corners = {
+        (0, 0): grid[0, 0],
+        (0, 1): grid[0, -1],
+        (1, 0): grid[-1, 0],
+        (1, 1): grid[-1, -1],
+    }
+    pitch = float(np.median(np.linalg.norm(np.diff(grid, axis=1), axis=2)))
+    areas = {key: _dot_area(grey, point, pitch) for key, point in corners.items()}
+    ranked = sorted(areas.values())
+    if not ranked[-1] > 1.3 * ranked[-2]:
+        return None
+    flip_rows, flip_columns = max(areas, key=areas.get)
+    grid = grid[::-1] if flip_rows else grid
+    grid = grid[:, ::-1] if flip_columns else grid
+    if columns == rows:
+        x, y = grid[0, 1] - grid[0, 0], grid[1, 0] - grid[0, 0]
+        if x[0] * y[1] - x[1] * y[0] < 0:  # y counter-clockwise of x: z towards the camera
+            grid = grid.transpose(1, 0, 2)
+    return np.ascontiguousarray(grid.reshape(-1, 2))
+
+
+def _dot_area(grey: np.ndarray, centre: np.ndarray, pitch_px: float) -> int:
+    """The area (px) of the dark dot round ``centre``: its connected pixels darker than halfway
+    between the dot's centre and the paper round it, within half a pitch."""
+    half = max(2, int(0.5 * pitch_px))
+    u, v = int(round(centre[0])), int(round(centre[1]))
+    height, width = grey.shape
+    window = grey[
+        max(0, v - half) : min(height, v + half + 1), max(0, u - half) : min(width, u + half + 1)
+    ]
+    level = 0.5 * (float(window.max()) + float(grey[v, u]))
+    dark = (window < level).astype(np.uint8)
+    _, labels = cv2.connectedComponents(dark)
+    label = labels[v - max(0, v - half), u - max(0, u - half)]
+    return 0 if label == 0 else int(np.count_nonzero(labels == label))
+
+
 def _find_chessboard(
     grey: np.ndarray, size: tuple[int, int], method: str
 ) -> tuple[bool, np.ndarray | None]:
@@ -186,11 +236,14 @@ def _find_grid(board: Board, grey: np.ndarray, method: str) -> tuple[np.ndarray,
     size = board.inner_corners
     if board.kind == "chessboard":
         found, corners = _find_chessboard(grey, size, method)
-    elif board.kind in ("circles", "asymmetric_circles"):
+    elif board.kind in ("circles", "asymmetric_circles", "modified_circles"):
         flags = cv2.CALIB_CB_SYMMETRIC_GRID
         if board.kind == "asymmetric_circles":
             flags = cv2.CALIB_CB_ASYMMETRIC_GRID
         found, corners = cv2.findCirclesGrid(grey, size, flags=flags)
+        if found and board.kind == "modified_circles":
+            points = _from_the_big_dot(grey, size, corners.reshape(-1, 2).astype(np.float64))
+            return None if points is None else (points, np.arange(board.count))
     else:
         dictionary = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, board.dictionary))
         charuco = cv2.aruco.CharucoBoard(

@@ -12,12 +12,14 @@ from scipy.spatial.transform import Rotation
 
 from stripescan.calibration.camera_model import CameraModel
 from stripescan.calibration.handeye import METHODS, HandEyeView, calibrate_handeye
-from stripescan.calibration.targets import Board, Detection
+from stripescan.calibration.targets import Board, Detection, load_board
 from stripescan.utils.transforms import invert, is_rigid, pose_to_matrix
+from tests.conftest import ROOT
 from tests.helpers.calibration_views import calibration_session
 from tests.helpers.charuco_handeye import (
     BASE_TO_CAMERA_MM,
     OUTLIER_VIEW,
+    charuco_board,
     charuco_views,
     needs_charuco,
 )
@@ -189,6 +191,9 @@ def test_a_real_robots_charuco_set_meets_its_librarys_own_test():
     average. Measured: corner RMS 2.51 px, so sqrt(cost per observation) 1.25 px; 5.1 mm and
     0.88° on average; view 15 dropped (its corners 7.8 px off); base -> camera (-18.7, 1268.7,
     285.6) mm, the data set's reference about (-19, 1269, 286)."""
+    assert (
+        load_board(ROOT / "fixtures" / "boards" / "ros-industrial-charuco.yaml") == charuco_board()
+    )
     result = calibrate_handeye(charuco_views(), mount="eye_to_hand")
     assert result.rms_px / 2.0 < 1.5
     assert result.mean_pose_error_mm < 6.0 and result.mean_pose_error_deg < 1.5

@@ -9,6 +9,7 @@ import pytest
 from stripescan.calibration.camera_model import CameraModel
 from stripescan.calibration.rig_calibration import load_rig_calibration
 from stripescan.calibration.targets import (
+    BOARD_KINDS,
     Board,
     Detection,
     board_pose,
@@ -66,8 +67,21 @@ def test_board_rejects_bad_fields(arguments: tuple, field: str) -> None:
 
 
 def test_bundled_board_files() -> None:
+    """One file per kind, each documenting it."""
     assert load_board(BOARDS / "calibration-chessboard.yaml") == Board("chessboard", (12, 8), 28)
     assert load_board(BOARDS / "opencv-chessboard.yaml") == Board("chessboard", (9, 6), 25)
+    assert load_board(BOARDS / "ros-industrial-charuco.yaml") == Board(
+        "charuco", (4, 6), 36.195, 18.256, "DICT_6X6_250"
+    )
+    assert load_board(BOARDS / "ros-industrial-modified-circles.yaml") == Board(
+        "modified_circles", (10, 10), 25
+    )
+    assert load_board(BOARDS / "opencv-asymmetric-circles.yaml") == Board(
+        "asymmetric_circles", (4, 11), 20
+    )
+    assert load_board(BOARDS / "circles.yaml") == Board("circles", (7, 6), 30)
+    kinds = {load_board(path).kind for path in BOARDS.glob("*.yaml")}
+    assert kinds == set(BOARD_KINDS)
 
 
 @pytest.mark.parametrize(
@@ -200,3 +214,45 @@ def test_simulated_board_order_and_pose_agree_across_views() -> None:
     assert np.max(np.linalg.norm(poses[:, :3, 3] - origin, axis=1)) < 0.5
     np.testing.assert_allclose(poses[:, :3, 0], np.tile([1.0, 0.0, 0.0], (16, 1)), atol=2e-3)
     np.testing.assert_allclose(poses[:, :3, 2], np.tile([0.0, 0.0, -1.0], (16, 1)), atol=2e-3)
+
+
+def _modified_grid_image(columns: int, rows: int, turn: int) -> np.ndarray:
+    """A modified circle grid of (columns, rows) dots 50 px apart, the top-left dot (the
+    origin) larger, turned by ``turn`` quarter turns (numpy's rot90, counter-clockwise)."""
+    image = np.full((rows * 50 + 60, columns * 50 + 60), 255, np.uint8)
+    for r in range(rows):
+        for c in range(columns):
+            radius = 17 if (r, c) == (0, 0) else 11
+            cv2.circle(image, (55 + 50 * c, 55 + 50 * r), radius, 0, -1, cv2.LINE_AA)
+    return np.ascontiguousarray(np.rot90(image, turn))
+
+
+@pytest.mark.parametrize(
+    ("size", "turn"),
+    [((5, 4), 0), ((5, 4), 2), ((5, 5), 0), ((5, 5), 1), ((5, 5), 2), ((5, 5), 3)],
+)
+def test_a_modified_circle_grid_starts_at_its_big_dot_in_every_view(size, turn):
+    """Corner 0 is the larger dot whichever way the board is turned, and the frame stays the
+    board's own: x along the big dot's row, y down its column (so z into the image)."""
+    columns, rows = size
+    board = Board("modified_circles", size, 20.0)
+    image = _modified_grid_image(columns, rows, turn)
+    detection = detect(board, image, "view")
+    assert detection is not None
+    # where the big dot went from (55, 55) of the unturned image, height H and width W
+    height, width = _modified_grid_image(columns, rows, 0).shape
+    big = {0: (55, 55), 1: (55, width - 56), 2: (width - 56, height - 56), 3: (height - 56, 55)}
+    np.testing.assert_allclose(detection.image_points[0], big[turn], atol=0.7)
+    x = detection.image_points[1] - detection.image_points[0]
+    y = detection.image_points[columns] - detection.image_points[0]
+    assert np.linalg.norm(x) == pytest.approx(50, abs=1)
+    assert np.linalg.norm(y) == pytest.approx(50, abs=1)
+    assert x[0] * y[1] - x[1] * y[0] > 0  # z = x × y into the image
+
+
+def test_a_modified_grid_without_a_big_dot_is_not_found():
+    board = Board("modified_circles", (5, 4), 20.0)
+    image = _modified_grid_image(5, 4, 0)
+    cv2.circle(image, (55, 55), 17, 255, -1)
+    cv2.circle(image, (55, 55), 11, 0, -1, cv2.LINE_AA)
+    assert detect(board, image, "plain") is None
