@@ -1,6 +1,7 @@
 """Calibration accuracy: the whole routine on the bundled calibration session against its
 truth, OpenCV's left sample camera against OpenCV's published calibration (the peer, measured
-by OpenCV on the same images), the FabScanPi's laser 0 against the scanner's own plane, and
+by OpenCV on the same images) and its stereo pairs (rectified row error: ROS
+camera_calibration's epipolar figure), the FabScanPi's laser 0 against the scanner's own plane, and
 the hand–eye of a real robot's ChArUco set (eye-to-hand) against the limits of ROS-Industrial's
 own test of that set (its "baseline" here: sqrt(cost per observation) 1.5 px, 6 mm and 1.5°
 between each view's predicted and PnP target pose on average) and its README's base -> camera
@@ -23,7 +24,7 @@ from stripescan.calibration.targets import load_board
 from stripescan.drivers.session import SessionReader
 from stripescan.workflows.calibration_routine import CalibrationData, calibrate
 from tests.conftest import ROOT, SESSIONS, SHARED_DATA
-from tests.helpers.calibration_views import left_views, plane_error
+from tests.helpers.calibration_views import left_views, opencv_stereo, plane_error
 from tests.helpers.charuco_handeye import BASE_TO_CAMERA_MM, CHARUCO, charuco_views
 from tests.helpers.fabscan import FABSCAN_BOARD, fabscan_camera, load_fabscan_views
 
@@ -76,9 +77,13 @@ def _real() -> list[Figure]:
     views = load_fabscan_views()
     laser0 = calibrate_laser_plane(0, views[0], board=FABSCAN_BOARD)
     degrees, mm = plane_error(laser0.plane, reference)
+    stereo = opencv_stereo()
     return [
         Figure("calibration_opencv_left_rms", left.rms_px, "px", baseline=OPENCV_RMS_PX),
         Figure("calibration_opencv_left_fx", float(left.camera.K[0, 0]), "px", baseline=OPENCV_FX),
+        Figure("calibration_opencv_stereo_rms", stereo.rms_px, "px"),
+        Figure("calibration_opencv_stereo_rectified_row_error", stereo.rectified_row_px, "px"),
+        Figure("calibration_opencv_stereo_baseline", stereo.baseline_mm, "mm"),
         Figure("calibration_fabscan_laser0_normal_error", degrees, "deg"),
         Figure("calibration_fabscan_laser0_offset_error", mm, "mm"),
     ]

@@ -1,8 +1,9 @@
 """ROS camera_info YAML files (the format of camera_calibration_parsers), one per camera.
 
-A camera_info file holds only pixel quantities, so no unit conversion happens here. The model is
-the raw, unrectified camera: on write the rectification is the identity and the projection is
-[K | 0]; on read both are checked for shape and otherwise ignored.
+The file holds the raw camera (K, distortion) and its rectification (R, P; see
+``calibration.rectification``): a camera written without one gets R the identity and P =
+[K | 0]. Every figure is in pixels except P's fourth column, which is px m in the file, as
+ROS has it (lengths in metres, REP 103), and px mm in memory.
 
 The written form is read by ``yaml.safe_load`` and by OpenCV's ``cv2.FileStorage`` alike:
 
@@ -26,6 +27,9 @@ from stripescan.utils.yaml_fields import FieldReader
 from stripescan.utils.yaml_text import write_yaml
 
 from .camera_model import DISTORTION_MODELS, CameraModel
+from .rectification import Rectification
+
+MM_PER_M = 1000.0
 
 # Where each CameraModel argument is in the file, for its refusals.
 _FIELDS = {
@@ -36,6 +40,7 @@ _FIELDS = {
     "dist": "distortion_coefficients.data",
     "distortion_model": "distortion_model",
 }
+_RECTIFICATION_FIELDS = {"R": "rectification_matrix.data", "P": "projection_matrix.data"}
 
 
 def _matrix_node(matrix: np.ndarray) -> dict[str, Any]:
@@ -44,8 +49,16 @@ def _matrix_node(matrix: np.ndarray) -> dict[str, Any]:
     return {"rows": rows, "cols": cols, "dt": "d", "data": [float(v) for v in matrix.ravel()]}
 
 
-def write_camera_info(camera: CameraModel, path: str | os.PathLike[str]) -> None:
-    """Write ``camera`` to ``path`` as a ROS camera_info YAML file, whole or not at all."""
+def write_camera_info(
+    camera: CameraModel,
+    path: str | os.PathLike[str],
+    rectification: Rectification | None = None,
+) -> None:
+    """Write ``camera`` and its ``rectification`` (none: the camera on its own) to ``path`` as
+    a ROS camera_info YAML file, whole or not at all."""
+    rectification = rectification or Rectification.none(camera)
+    P = rectification.P.copy()
+    P[:, 3] /= MM_PER_M
     document = {
         "image_width": camera.width,
         "image_height": camera.height,
@@ -53,8 +66,8 @@ def write_camera_info(camera: CameraModel, path: str | os.PathLike[str]) -> None
         "camera_matrix": _matrix_node(camera.K),
         "distortion_model": camera.distortion_model,
         "distortion_coefficients": _matrix_node(camera.dist.reshape(1, -1)),
-        "rectification_matrix": _matrix_node(np.eye(3)),
-        "projection_matrix": _matrix_node(np.hstack([camera.K, np.zeros((3, 1))])),
+        "rectification_matrix": _matrix_node(rectification.R),
+        "projection_matrix": _matrix_node(P),
     }
     write_yaml(path, document)
 
@@ -76,6 +89,16 @@ def read_camera_info(path: str | os.PathLike[str]) -> CameraModel:
     Every field that ROS writes is required and checked; a problem raises FieldError naming
     the file and the field. Keys that ROS does not write are ignored, as ROS readers do.
     """
+    return _read(path)[0]
+
+
+def read_rectification(path: str | os.PathLike[str]) -> Rectification:
+    """The rectification (R, P) of a ROS camera_info YAML file, checked as
+    :func:`read_camera_info` checks the camera."""
+    return _read(path)[1]
+
+
+def _read(path: str | os.PathLike[str]) -> tuple[CameraModel, Rectification]:
     top = FieldReader.load(path)
     width = top.integer("image_width")
     height = top.integer("image_height")
@@ -85,7 +108,9 @@ def read_camera_info(path: str | os.PathLike[str]) -> CameraModel:
     dist = _read_matrix(
         top, "distortion_coefficients", 1, DISTORTION_MODELS[model], why=f" for {model}"
     )
-    _read_matrix(top, "rectification_matrix", 3, 3)
-    _read_matrix(top, "projection_matrix", 3, 4)
-    return top.build(None, CameraModel, _FIELDS, name=name, width=width, height=height, K=K,
-                     dist=dist.ravel(), distortion_model=model)  # fmt: skip
+    R = _read_matrix(top, "rectification_matrix", 3, 3)
+    P = _read_matrix(top, "projection_matrix", 3, 4)
+    P[:, 3] *= MM_PER_M
+    camera = top.build(None, CameraModel, _FIELDS, name=name, width=width, height=height, K=K,
+                       dist=dist.ravel(), distortion_model=model)  # fmt: skip
+    return camera, top.build(None, Rectification, _RECTIFICATION_FIELDS, R=R, P=P)

@@ -1,4 +1,5 @@
-"""Pinhole camera with OpenCV lens distortion.
+"""Pinhole camera with OpenCV lens distortion: OpenCV's standard model (``plumb_bob``,
+``rational_polynomial``) or its fisheye model (``equidistant``, ``cv2.fisheye``).
 
 Frames and units: points are in the camera's optical frame in mm (x right, y down, z forward);
 normalised coordinates are (x/z, y/z) before distortion; pixels are (u, v) = (column, row) with
@@ -16,8 +17,12 @@ from numpy.typing import ArrayLike
 from stripescan.utils.validation import FieldError, is_int
 
 #: Number of distortion coefficients per model, in the order of OpenCV and ROS:
-#: plumb_bob [k1, k2, p1, p2, k3]; rational_polynomial [k1, k2, p1, p2, k3, k4, k5, k6].
-DISTORTION_MODELS: dict[str, int] = {"plumb_bob": 5, "rational_polynomial": 8}
+#: plumb_bob [k1, k2, p1, p2, k3]; rational_polynomial [k1, k2, p1, p2, k3, k4, k5, k6];
+#: equidistant [k1, k2, k3, k4] (OpenCV's fisheye model, ROS's "equidistant").
+DISTORTION_MODELS: dict[str, int] = {"plumb_bob": 5, "rational_polynomial": 8, "equidistant": 4}
+
+#: The model ``cv2.fisheye`` calibrates and projects; the others are ``cv2.calibrateCamera``'s.
+FISHEYE = "equidistant"
 
 # Newton's method converges quadratically: a handful of steps for mild distortion. A point still
 # off by more than the tolerance after the cap has no inverse (past the fold of a strong radial
@@ -74,6 +79,16 @@ def _distort_normalised(
     j_xy = 2.0 * xy * d_radial + 2.0 * p1 * x + 2.0 * p2 * y
     j_yy = radial + 2.0 * y * y * d_radial + 6.0 * p1 * y + 2.0 * p2 * x
     return xd, yd, (j_xx, j_xy, j_yy)
+
+
+def _equidistant(c: np.ndarray, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """OpenCV's fisheye distortion of the angle from the axis: theta_d = theta (1 + k1 theta^2
+    + k2 theta^4 + k3 theta^6 + k4 theta^8), and d theta_d / d theta (radians)."""
+    k1, k2, k3, k4 = c
+    t2 = theta * theta
+    theta_d = theta * (1.0 + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4))))
+    slope = 1.0 + t2 * (3.0 * k1 + t2 * (5.0 * k2 + t2 * (7.0 * k3 + t2 * 9.0 * k4)))
+    return theta_d, slope
 
 
 @dataclass(frozen=True, eq=False)
@@ -168,10 +183,18 @@ class CameraModel:
     def distort(self, xy: ArrayLike) -> np.ndarray:
         """Undistorted normalised coordinates (N, 2) -> distorted pixels (N, 2).
 
-        The same model as ``cv2.projectPoints``.
+        The same model as ``cv2.projectPoints`` (``cv2.fisheye.projectPoints`` for equidistant).
         """
         xy, single = _rows(xy, 2, "xy")
-        xd, yd, _ = _distort_normalised(self._coefficients8(), xy[:, 0], xy[:, 1])
+        x, y = xy[:, 0], xy[:, 1]
+        if self.distortion_model == FISHEYE:
+            r = np.hypot(x, y)
+            theta_d, _ = _equidistant(self.dist, np.arctan(r))
+            with np.errstate(divide="ignore", invalid="ignore"):
+                scale = np.where(r > 0.0, theta_d / r, 1.0)
+            xd, yd = x * scale, y * scale
+        else:
+            xd, yd, _ = _distort_normalised(self._coefficients8(), x, y)
         (fx, _, cx), (_, fy, cy), _ = self.K
         pixels = np.column_stack((fx * xd + cx, fy * yd + cy))
         return pixels[0] if single else pixels
@@ -193,36 +216,66 @@ class CameraModel:
 
         Inverts :meth:`distort` by Newton's method, starting from the distorted normalised
         coordinates; ``distort`` of the result is within 1e-9 px of ``pixels`` (about 1e-13 px
-        for mild distortion). Pixels with no inverse (beyond the fold of a strong distortion)
-        or where the iteration does not converge give nan.
+        for mild distortion). Pixels with no inverse (beyond the fold of a strong distortion,
+        or at 90 degrees or more from the axis of a fisheye lens) or where the iteration does
+        not converge give nan.
         """
         pixels, single = _rows(pixels, 2, "pixels")
         (fx, _, cx), (_, fy, cy), _ = self.K
         target_x = (pixels[:, 0] - cx) / fx
         target_y = (pixels[:, 1] - cy) / fy
-        c = self._coefficients8()
-        x, y = target_x.copy(), target_y.copy()
         # A singular Jacobian or a diverging point makes inf/nan, caught by the final check.
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-            for _ in range(_NEWTON_MAX_STEPS):
-                xd, yd, (j_xx, j_xy, j_yy) = _distort_normalised(c, x, y)
-                rx, ry = xd - target_x, yd - target_y
-                det = j_xx * j_yy - j_xy * j_xy
-                step_x = (j_yy * rx - j_xy * ry) / det
-                step_y = (j_xx * ry - j_xy * rx) / det
-                x -= step_x
-                y -= step_y
-                # nan compares False, so a lost point does not keep the others iterating.
-                if not np.any(
-                    (np.abs(step_x) > _NEWTON_STEP_STOP) | (np.abs(step_y) > _NEWTON_STEP_STOP)
-                ):
-                    break
-            xd, yd, _ = _distort_normalised(c, x, y)
-            error_px = np.hypot((xd - target_x) * fx, (yd - target_y) * fy)
-        lost = ~(error_px <= _UNDISTORT_TOL_PX)
-        xy = np.column_stack((x, y))
+            if self.distortion_model == FISHEYE:
+                xy, error = self._undistort_fisheye(target_x, target_y)
+            else:
+                xy, error = self._undistort_standard(target_x, target_y)
+        lost = ~(error * max(fx, fy) <= _UNDISTORT_TOL_PX)
         xy[lost] = np.nan
         return xy[0] if single else xy
+
+    def _undistort_standard(
+        self, target_x: np.ndarray, target_y: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """OpenCV's standard model inverted by 2D Newton steps: normalised (N, 2) and each
+        point's remaining error in normalised units."""
+        c = self._coefficients8()
+        x, y = target_x.copy(), target_y.copy()
+        for _ in range(_NEWTON_MAX_STEPS):
+            xd, yd, (j_xx, j_xy, j_yy) = _distort_normalised(c, x, y)
+            rx, ry = xd - target_x, yd - target_y
+            det = j_xx * j_yy - j_xy * j_xy
+            step_x = (j_yy * rx - j_xy * ry) / det
+            step_y = (j_xx * ry - j_xy * rx) / det
+            x -= step_x
+            y -= step_y
+            # nan compares False, so a lost point does not keep the others iterating.
+            if not np.any(
+                (np.abs(step_x) > _NEWTON_STEP_STOP) | (np.abs(step_y) > _NEWTON_STEP_STOP)
+            ):
+                break
+        xd, yd, _ = _distort_normalised(c, x, y)
+        return np.column_stack((x, y)), np.hypot(xd - target_x, yd - target_y)
+
+    def _undistort_fisheye(
+        self, target_x: np.ndarray, target_y: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The fisheye model inverted along the radius: theta from theta_d by 1D Newton steps,
+        then r = tan(theta). Normalised (N, 2) and each point's remaining error (normalised);
+        an angle past 90 degrees or past the fold (d theta_d / d theta <= 0) is infinite."""
+        theta_d = np.hypot(target_x, target_y)
+        theta = theta_d.copy()
+        for _ in range(_NEWTON_MAX_STEPS):
+            value, slope = _equidistant(self.dist, theta)
+            step = (value - theta_d) / slope
+            theta -= step
+            if not np.any(np.abs(step) > _NEWTON_STEP_STOP):
+                break
+        value, slope = _equidistant(self.dist, theta)
+        error = np.abs(value - theta_d)
+        error[(theta < 0.0) | (theta >= 0.5 * math.pi) | ~(slope > 0.0)] = np.inf
+        scale = np.where(theta_d > 0.0, np.tan(theta) / theta_d, 1.0)
+        return np.column_stack((target_x * scale, target_y * scale)), error
 
     def rays(self, pixels: ArrayLike) -> np.ndarray:
         """Distorted pixels (N, 2) -> unit direction vectors (N, 3) in the camera frame."""

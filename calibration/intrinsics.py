@@ -1,4 +1,5 @@
-"""Intrinsic calibration of one camera from board detections (``cv2.calibrateCamera``).
+"""Intrinsic calibration of one camera from board detections (``cv2.calibrateCamera``, or
+``cv2.fisheye.calibrate`` for the equidistant model).
 
 Pixels (px) throughout; board points in mm, which fixes the unit of the (unused) view poses
 only: K and the distortion do not depend on it.
@@ -12,7 +13,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from .camera_model import CameraModel
+from .camera_model import DISTORTION_MODELS, FISHEYE, CameraModel
 from .targets import Detection, ViewSet
 
 #: Cells per image side for :attr:`IntrinsicsResult.coverage`.
@@ -29,11 +30,11 @@ _UNSUPPORTED_FLAGS = cv2.CALIB_THIN_PRISM_MODEL | cv2.CALIB_TILTED_MODEL
 class IntrinsicsResult:
     """The outcome of :func:`calibrate_intrinsics`.
 
-    ``camera``: K and distortion (plumb_bob, or rational_polynomial with CALIB_RATIONAL_MODEL);
-    ``rms_px``: OpenCV's RMS reprojection error of the final calibration; ``per_view_px``: RMS per
-    view used, by name; ``dropped``: outlier views removed before the final calibration;
-    ``not_found``: views without the board; ``coverage``: fraction of a 10x10 grid of image cells
-    holding at least one corner of the views used.
+    ``camera``: K and distortion in the model asked for; ``rms_px``: OpenCV's RMS
+    reprojection error of the final calibration; ``per_view_px``: RMS per view used, by name;
+    ``dropped``: outlier views removed before the final calibration; ``not_found``: views
+    without the board; ``coverage``: fraction of a 10x10 grid of image cells holding at least
+    one corner of the views used.
     """
 
     camera: CameraModel
@@ -55,17 +56,43 @@ class _Fit:
 def _fit(
     detections: list[Detection],
     image_size: tuple[int, int],
+    model: str,
     flags: int,
     criteria: tuple[int, int, float] | None,
 ) -> _Fit:
-    objects = [d.object_points.astype(np.float32) for d in detections]
-    pixels = [d.image_points.astype(np.float32).reshape(-1, 1, 2) for d in detections]
-    # With FIX_ASPECT_RATIO OpenCV keeps fx/fy of the initial matrix: the identity gives 1.
+    objects = [d.object_points.astype(np.float64).reshape(-1, 1, 3) for d in detections]
+    pixels = [d.image_points.astype(np.float64).reshape(-1, 1, 2) for d in detections]
     extra = {} if criteria is None else {"criteria": criteria}
-    rms, K, dist, _, _, _, _, per_view = cv2.calibrateCameraExtended(
-        objects, pixels, image_size, np.eye(3), None, flags=flags, **extra
+    if model != FISHEYE:
+        # With FIX_ASPECT_RATIO OpenCV keeps fx/fy of the initial matrix: the identity gives 1.
+        rms, K, dist, _, _, _, _, per_view = cv2.calibrateCameraExtended(
+            [o.astype(np.float32) for o in objects],
+            [p.astype(np.float32) for p in pixels],
+            image_size,
+            np.eye(3),
+            None,
+            flags=flags,
+            **extra,
+        )
+        return _Fit(float(rms), K, dist.reshape(-1)[: DISTORTION_MODELS[model]], per_view.ravel())
+    # The fisheye calibration reports no per-view error: each view is reprojected through the
+    # model it found, with the board poses it found.
+    flags |= cv2.fisheye.CALIB_RECOMPUTE_EXTRINSIC | cv2.fisheye.CALIB_FIX_SKEW
+    rms, K, dist, rvecs, tvecs = cv2.fisheye.calibrate(
+        objects, pixels, image_size, None, None, flags=flags, **extra
     )
-    return _Fit(float(rms), K, dist.reshape(-1), per_view.reshape(-1))
+    camera = CameraModel("fit", *image_size, K, dist.reshape(-1), FISHEYE)
+    per_view = [
+        _rms_px(camera, board.reshape(-1, 3) @ cv2.Rodrigues(r)[0].T + t.reshape(3), seen)
+        for board, seen, r, t in zip(objects, pixels, rvecs, tvecs, strict=True)
+    ]
+    return _Fit(float(rms), K, dist.reshape(-1), np.array(per_view))
+
+
+def _rms_px(camera: CameraModel, points_cam: np.ndarray, seen: np.ndarray) -> float:
+    """RMS distance (px) of ``points_cam`` (N, 3) mm projected by ``camera`` from ``seen``."""
+    error = camera.project(points_cam) - seen.reshape(-1, 2)
+    return math.sqrt(float(np.mean(np.sum(error**2, axis=1))))
 
 
 def coverage(detections: list[Detection], image_size: tuple[int, int]) -> float:
@@ -95,6 +122,7 @@ def calibrate_intrinsics(
     views: ViewSet,
     name: str,
     *,
+    distortion_model: str = "plumb_bob",
     flags: int = 0,
     outlier_factor: float = 2.0,
     max_dropped_fraction: float = 0.25,
@@ -103,14 +131,18 @@ def calibrate_intrinsics(
 ) -> IntrinsicsResult:
     """Calibrate the camera called ``name`` from one camera's detections.
 
-    ``flags`` are OpenCV's CALIB_* flags (``fix_aspect_ratio`` adds CALIB_FIX_ASPECT_RATIO, with
-    fx = fy); ``criteria`` is calibrateCamera's termination, OpenCV's default when None. After
+    ``distortion_model`` is one of ``DISTORTION_MODELS``: plumb_bob and rational_polynomial
+    (CALIB_RATIONAL_MODEL) by ``cv2.calibrateCamera``, whose CALIB_* ``flags`` may be added
+    (``fix_aspect_ratio`` adds CALIB_FIX_ASPECT_RATIO, with fx = fy); equidistant by
+    ``cv2.fisheye.calibrate`` (skew fixed at 0), whose ``cv2.fisheye.CALIB_*`` flags may be
+    added. ``criteria`` is OpenCV's termination, OpenCV's default when None. After
     a first calibration, views whose per-view RMS exceeds ``outlier_factor`` x the median are
     dropped (the worst first, at most ``max_dropped_fraction`` of the views; one round) and the
     camera is calibrated again from the rest. ``outlier_factor=math.inf`` keeps every view.
 
     Raises ValueError for fewer than three views, views of different image sizes, repeated
-    view names or flags that need more than 8 distortion coefficients.
+    view names, an unknown model, flags that need more than 8 distortion coefficients, or a
+    fixed aspect ratio for the fisheye model (cv2.fisheye cannot fix it).
     """
     detections = list(views.detections)
     if len(detections) < _MIN_VIEWS:
@@ -124,21 +156,30 @@ def calibrate_intrinsics(
     names = [d.name for d in detections]
     if len(set(names)) != len(names):
         raise ValueError(f"{name}: expected distinct view names, got {names}")
-    if flags & _UNSUPPORTED_FLAGS:
-        raise ValueError("flags: thin-prism and tilted models are not supported by CameraModel")
-    if fix_aspect_ratio:
-        flags |= cv2.CALIB_FIX_ASPECT_RATIO
+    if distortion_model not in DISTORTION_MODELS:
+        expected = ", ".join(DISTORTION_MODELS)
+        raise ValueError(f"distortion_model: expected one of {expected}, got {distortion_model!r}")
+    if distortion_model == FISHEYE:
+        if fix_aspect_ratio:
+            raise ValueError("fix_aspect_ratio: cv2.fisheye cannot fix the aspect ratio")
+    else:
+        if flags & _UNSUPPORTED_FLAGS:
+            raise ValueError("flags: thin-prism and tilted models are not supported")
+        if fix_aspect_ratio:
+            flags |= cv2.CALIB_FIX_ASPECT_RATIO
+        if distortion_model == "rational_polynomial":
+            flags |= cv2.CALIB_RATIONAL_MODEL
+        elif flags & cv2.CALIB_RATIONAL_MODEL:
+            raise ValueError("flags: CALIB_RATIONAL_MODEL is distortion_model rational_polynomial")
     (image_size,) = sizes
 
-    fit = _fit(detections, image_size, flags, criteria)
+    fit = _fit(detections, image_size, distortion_model, flags, criteria)
     dropped = _outliers(fit, names, outlier_factor, max_dropped_fraction)
     if dropped:
         detections = [d for d in detections if d.name not in dropped]
-        fit = _fit(detections, image_size, flags, criteria)
+        fit = _fit(detections, image_size, distortion_model, flags, criteria)
 
-    model = "rational_polynomial" if flags & cv2.CALIB_RATIONAL_MODEL else "plumb_bob"
-    coefficients = 8 if model == "rational_polynomial" else 5
-    camera = CameraModel(name, image_size[0], image_size[1], fit.K, fit.dist[:coefficients], model)
+    camera = CameraModel(name, *image_size, fit.K, fit.dist, distortion_model)
     return IntrinsicsResult(
         camera=camera,
         rms_px=fit.rms_px,

@@ -41,6 +41,7 @@ from numpy.typing import ArrayLike
 from stripescan.utils.transforms import (
     RIGID_EXPECTED,
     UNIT_TOLERANCE,
+    invert,
     is_rigid,
     matrix_to_pose,
 )
@@ -49,7 +50,7 @@ from stripescan.utils.yaml_fields import FieldReader
 from stripescan.utils.yaml_text import write_yaml
 
 from .camera_info import read_camera_info, write_camera_info
-from .camera_model import CameraModel
+from .camera_model import FISHEYE, CameraModel
 from .laser_imaging import (
     HalfPlaneRegion,
     ImageRegion,
@@ -58,6 +59,7 @@ from .laser_imaging import (
     read_intensity,
     read_region,
 )
+from .rectification import Rectification, stereo_rectification
 
 FORMAT_VERSION = 2
 _PLAIN_FORMAT_VERSION = 1  # the version of a file without intensities or regions
@@ -169,6 +171,16 @@ class RigCalibration:
                 raise FieldError(f"cameras[{k}].name", FILE_NAME_EXPECTED, name)
             if name in names[:k]:
                 raise FieldError(f"cameras[{k}].name", "a name no other camera has", name)
+        # OpenCV calibrates and rectifies a stereo pair of fisheye lenses or of standard ones.
+        if len(cameras) >= 2 and (cameras[0].distortion_model == FISHEYE) != (
+            cameras[1].distortion_model == FISHEYE
+        ):
+            lens = "equidistant" if cameras[0].distortion_model == FISHEYE else "not equidistant"
+            raise FieldError(
+                "cameras[1].distortion_model",
+                f"a model like cameras[0]'s ({lens}), for the stereo pair",
+                cameras[1].distortion_model,
+            )
         if len(self.T_sensor_cam) != len(cameras):
             raise FieldError(
                 "T_sensor_cam",
@@ -292,7 +304,9 @@ def _pose_node(T: np.ndarray) -> dict[str, list[float]]:
 
 
 def save_rig_calibration(rig: RigCalibration, path: str | os.PathLike[str]) -> None:
-    """Write ``rig`` to ``path`` (rig.yaml) and each camera to ``<name>.yaml`` beside it.
+    """Write ``rig`` to ``path`` (rig.yaml) and each camera to ``<name>.yaml`` beside it, the
+    first two cameras with their stereo rectification (``calibration.rectification``) as ROS
+    stereo_image_proc reads it.
 
     Each file is written atomically, the camera files first, so that rig.yaml never names a
     file not yet written. The folder is created if missing.
@@ -302,8 +316,15 @@ def save_rig_calibration(rig: RigCalibration, path: str | os.PathLike[str]) -> N
     if path.name in file_names:
         raise ValueError(f"{path}: a camera's camera_info file would have the rig file's name")
     path.parent.mkdir(parents=True, exist_ok=True)
-    for camera, file_name in zip(rig.cameras, file_names, strict=True):
-        write_camera_info(camera, path.parent / file_name)
+    rectifications: list[Rectification | None] = [None] * len(rig.cameras)
+    if len(rig.cameras) >= 2:
+        T_cam0_cam1 = invert(rig.T_sensor_cam[0]) @ rig.T_sensor_cam[1]
+        pair = stereo_rectification(rig.cameras[0], rig.cameras[1], T_cam0_cam1)
+        rectifications[:2] = pair or (None, None)
+    for camera, file_name, rectification in zip(
+        rig.cameras, file_names, rectifications, strict=True
+    ):
+        write_camera_info(camera, path.parent / file_name, rectification)
     lasers = []
     for laser in rig.lasers:
         node: dict = {

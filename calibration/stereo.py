@@ -1,5 +1,6 @@
 """Stereo extrinsics of two calibrated cameras from board views seen by both
-(``cv2.stereoCalibrate`` with CALIB_FIX_INTRINSIC).
+(``cv2.stereoCalibrate``, or ``cv2.fisheye.stereoCalibrate`` for equidistant cameras, with
+the intrinsics fixed), and how well the pair rectifies (``calibration.rectification``).
 
 ``T_cam0_cam1`` (4x4, mm) maps points in cam1's optical frame into cam0's:
 x_cam0 = T_cam0_cam1 @ x_cam1. Pixels are distorted image coordinates (px).
@@ -15,7 +16,8 @@ import numpy as np
 
 from stripescan.utils.transforms import invert
 
-from .camera_model import CameraModel
+from .camera_model import FISHEYE, CameraModel
+from .rectification import stereo_rectification
 from .targets import Detection, ViewSet, board_pose
 
 #: How a cam0 view name is paired with a cam1 view name: a mapping, a function (None for no
@@ -33,12 +35,16 @@ class StereoResult:
     ``T_cam0_cam1``: 4x4 mm, x_cam0 = T_cam0_cam1 @ x_cam1; ``rms_px``: stereoCalibrate's RMS
     reprojection error over both cameras; ``epipolar_px``: mean absolute distance (px, in the
     undistorted images) of the corners to the epipolar lines of their partners, both ways;
-    ``views``: the pairs used, by the cam0 view name.
+    ``rectified_row_px``: mean absolute difference of the rows of each corner and its partner
+    in the rectified images (ROS camera_calibration's epipolar figure); ``baseline_mm``: the
+    distance between the cameras' centres; ``views``: the pairs used, by the cam0 view name.
     """
 
     T_cam0_cam1: np.ndarray
     rms_px: float
     epipolar_px: float
+    rectified_row_px: float
+    baseline_mm: float
     views: tuple[str, ...]
 
 
@@ -113,22 +119,79 @@ def _common(d0: Detection, d1: Detection) -> tuple[np.ndarray, np.ndarray, np.nd
 
 
 def _epipolar_px(
-    F: np.ndarray,
+    T_cam0_cam1: np.ndarray,
     camera0: CameraModel,
     camera1: CameraModel,
     pixels0: np.ndarray,
     pixels1: np.ndarray,
 ) -> float:
-    """Mean |distance| (px) of undistorted corners to their partners' epipolar lines."""
-    u0 = cv2.undistortPoints(pixels0.reshape(-1, 1, 2), camera0.K, camera0.dist, P=camera0.K)
-    u1 = cv2.undistortPoints(pixels1.reshape(-1, 1, 2), camera1.K, camera1.dist, P=camera1.K)
-    h0 = np.column_stack((u0.reshape(-1, 2), np.ones(len(pixels0))))
-    h1 = np.column_stack((u1.reshape(-1, 2), np.ones(len(pixels1))))
+    """Mean |distance| (px) of undistorted corners to their partners' epipolar lines, each
+    camera's undistorted image drawn through its own K."""
+    T_cam1_cam0 = invert(T_cam0_cam1)
+    tx, ty, tz = T_cam1_cam0[:3, 3]
+    essential = np.array([[0.0, -tz, ty], [tz, 0.0, -tx], [-ty, tx, 0.0]]) @ T_cam1_cam0[:3, :3]
+    F = np.linalg.inv(camera1.K).T @ essential @ np.linalg.inv(camera0.K)
+    h0 = np.column_stack((camera0.undistort(pixels0), np.ones(len(pixels0)))) @ camera0.K.T
+    h1 = np.column_stack((camera1.undistort(pixels1), np.ones(len(pixels1)))) @ camera1.K.T
     lines1 = h0 @ F.T  # in image 1, of the cam0 corners
     lines0 = h1 @ F  # in image 0, of the cam1 corners
     d1 = np.abs(np.sum(lines1 * h1, axis=1)) / np.hypot(lines1[:, 0], lines1[:, 1])
     d0 = np.abs(np.sum(lines0 * h0, axis=1)) / np.hypot(lines0[:, 0], lines0[:, 1])
     return float(np.mean(np.concatenate((d0, d1))))
+
+
+def _rectified_row_px(
+    T_cam0_cam1: np.ndarray,
+    camera0: CameraModel,
+    camera1: CameraModel,
+    pixels0: np.ndarray,
+    pixels1: np.ndarray,
+) -> float:
+    """Mean |row difference| (px) of the corners and their partners in the rectified images."""
+    pair = stereo_rectification(camera0, camera1, T_cam0_cam1)
+    if pair is None:
+        return float("nan")
+    rectified0 = pair[0].pixels(camera0, pixels0)
+    rectified1 = pair[1].pixels(camera1, pixels1)
+    return float(np.nanmean(np.abs(rectified0[:, 1] - rectified1[:, 1])))
+
+
+def _stereo_calibrate(
+    objects: list[np.ndarray],
+    pixels0: list[np.ndarray],
+    pixels1: list[np.ndarray],
+    camera0: CameraModel,
+    camera1: CameraModel,
+) -> tuple[float, np.ndarray]:
+    """OpenCV's stereo calibration with both cameras' intrinsics fixed: the RMS reprojection
+    error (px) and T_cam1_cam0 (4x4, mm; OpenCV's (R, T) map cam0 points into cam1)."""
+    # Copies: OpenCV writes the (fixed) intrinsics back, and the models' arrays are read-only.
+    intrinsics = (camera0.K.copy(), camera0.dist.copy(), camera1.K.copy(), camera1.dist.copy())
+    size = (camera0.width, camera0.height)
+    if camera0.distortion_model == FISHEYE:
+        criteria = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 100, 1e-10)
+        rms, _, _, _, _, R, t, *_ = cv2.fisheye.stereoCalibrate(
+            [o.reshape(-1, 1, 3).astype(np.float64) for o in objects],
+            [p.reshape(-1, 1, 2).astype(np.float64) for p in pixels0],
+            [p.reshape(-1, 1, 2).astype(np.float64) for p in pixels1],
+            *intrinsics,
+            size,
+            flags=cv2.fisheye.CALIB_FIX_INTRINSIC,
+            criteria=criteria,
+        )
+    else:
+        rms, _, _, _, _, R, t, *_ = cv2.stereoCalibrate(
+            [o.astype(np.float32) for o in objects],
+            [p.astype(np.float32).reshape(-1, 1, 2) for p in pixels0],
+            [p.astype(np.float32).reshape(-1, 1, 2) for p in pixels1],
+            *intrinsics,
+            size,
+            flags=cv2.CALIB_FIX_INTRINSIC,
+        )
+    T_cam1_cam0 = np.eye(4)
+    T_cam1_cam0[:3, :3] = R
+    T_cam1_cam0[:3, 3] = np.reshape(t, 3)
+    return float(rms), T_cam1_cam0
 
 
 def calibrate_stereo(
@@ -158,26 +221,16 @@ def calibrate_stereo(
         )
     pairs = _settle_half_turns(pairs, camera0, camera1)
     objects, pixels0, pixels1 = zip(*(_common(d0, d1) for d0, d1 in pairs), strict=True)
-    rms, _, _, _, _, R, t, _, F = cv2.stereoCalibrate(
-        [o.astype(np.float32) for o in objects],
-        [p.astype(np.float32).reshape(-1, 1, 2) for p in pixels0],
-        [p.astype(np.float32).reshape(-1, 1, 2) for p in pixels1],
-        # Copies: OpenCV writes the (fixed) intrinsics back, and the models' arrays are read-only.
-        camera0.K.copy(),
-        camera0.dist.copy(),
-        camera1.K.copy(),
-        camera1.dist.copy(),
-        (camera0.width, camera0.height),
-        flags=cv2.CALIB_FIX_INTRINSIC,
+    rms, T_cam1_cam0 = _stereo_calibrate(
+        list(objects), list(pixels0), list(pixels1), camera0, camera1
     )
-    # stereoCalibrate's (R, t) map cam0 points into cam1: that is T_cam1_cam0.
-    T_cam1_cam0 = np.eye(4)
-    T_cam1_cam0[:3, :3] = R
-    T_cam1_cam0[:3, 3] = t.reshape(3)
-    epipolar = _epipolar_px(F, camera0, camera1, np.concatenate(pixels0), np.concatenate(pixels1))
+    T_cam0_cam1 = invert(T_cam1_cam0)
+    corners = (camera0, camera1, np.concatenate(pixels0), np.concatenate(pixels1))
     return StereoResult(
-        T_cam0_cam1=invert(T_cam1_cam0),
-        rms_px=float(rms),
-        epipolar_px=epipolar,
+        T_cam0_cam1=T_cam0_cam1,
+        rms_px=rms,
+        epipolar_px=_epipolar_px(T_cam0_cam1, *corners),
+        rectified_row_px=_rectified_row_px(T_cam0_cam1, *corners),
+        baseline_mm=float(np.linalg.norm(T_cam0_cam1[:3, 3])),
         views=tuple(d0.name for d0, _ in pairs),
     )

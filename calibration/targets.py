@@ -30,7 +30,7 @@ import numpy as np
 from stripescan.utils.validation import FieldError, is_int, is_positive_finite
 from stripescan.utils.yaml_fields import FieldReader
 
-from .camera_model import CameraModel
+from .camera_model import FISHEYE, CameraModel
 
 BOARD_KINDS = ("chessboard", "charuco", "circles", "asymmetric_circles", "modified_circles")
 
@@ -293,14 +293,21 @@ def board_pose(detection: Detection, camera: CameraModel) -> np.ndarray:
     """T_cam_board (4x4, mm): maps board-frame points into the camera's optical frame.
 
     ``solvePnP`` (IPPE for the planar board), refined by Levenberg-Marquardt on the camera's
-    K and distortion. Raises ValueError when no pose is found.
+    K and distortion; for a fisheye camera, which OpenCV's PnP does not model, on the corners
+    undistorted by the camera (normalised coordinates). Raises ValueError when no pose is found.
     """
     objects = detection.object_points.reshape(-1, 1, 3)
     pixels = detection.image_points.reshape(-1, 1, 2)
-    ok, rvec, tvec = cv2.solvePnP(objects, pixels, camera.K, camera.dist, flags=cv2.SOLVEPNP_IPPE)
+    K, dist = camera.K, camera.dist
+    if camera.distortion_model == FISHEYE:
+        pixels = camera.undistort(detection.image_points).reshape(-1, 1, 2)
+        K, dist = np.eye(3), None
+        if not np.all(np.isfinite(pixels)):
+            raise ValueError(f"{detection.name}: corners outside {camera.name}'s lens model")
+    ok, rvec, tvec = cv2.solvePnP(objects, pixels, K, dist, flags=cv2.SOLVEPNP_IPPE)
     if not ok:
         raise ValueError(f"{detection.name}: solvePnP found no board pose")
-    rvec, tvec = cv2.solvePnPRefineLM(objects, pixels, camera.K, camera.dist, rvec, tvec)
+    rvec, tvec = cv2.solvePnPRefineLM(objects, pixels, K, dist, rvec, tvec)
     T = np.eye(4)
     T[:3, :3] = cv2.Rodrigues(rvec)[0]
     T[:3, 3] = tvec.reshape(3)

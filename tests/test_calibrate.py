@@ -10,12 +10,14 @@ import pytest
 import yaml
 from scipy.spatial.transform import Rotation
 
-from stripescan.calibration.camera_info import read_camera_info
+from stripescan.calibration.camera_info import read_camera_info, read_rectification
 from stripescan.calibration.rig_calibration import load_rig_calibration, save_rig_calibration
 from stripescan.calibration.targets import load_board
 from stripescan.cli import main
+from stripescan.config.scene import load_scene
 from stripescan.drivers.emulator.board_emulator import BoardEmulator
 from stripescan.drivers.session import SessionReader
+from stripescan.simulator.record import simulate
 from stripescan.workflows.calibration_gates import GateLimits, load_gate_limits
 from stripescan.workflows.calibration_output import file_run, run_outcome
 from stripescan.workflows.calibration_routine import (
@@ -62,8 +64,12 @@ def test_laser_planes_are_within_the_bounds(calibrated):
 
 
 def test_stereo_and_hand_eye_are_within_the_bounds(calibrated):
-    """Measured: cam1's pose 0.043° and 0.05 mm off; hand–eye 0.018° and 0.16 mm."""
-    rig, _ = calibrated
+    """Measured: cam1's pose 0.043° and 0.05 mm off; hand–eye 0.018° and 0.16 mm; the camera
+    files carry the pair's rectification with the baseline found."""
+    rig, out = calibrated
+    baseline = np.linalg.norm((np.linalg.inv(rig.T_sensor_cam[0]) @ rig.T_sensor_cam[1])[:3, 3])
+    assert read_rectification(out / "cam1.yaml").baseline_mm == pytest.approx(baseline)
+    assert read_rectification(out / "cam0.yaml").baseline_mm == 0.0
     truth = load_rig_calibration(TRUTH)
     for true_T, found_T, degrees, mm in (
         (truth.T_sensor_cam[1], rig.T_sensor_cam[1], 0.1, 0.5),
@@ -264,3 +270,45 @@ def test_a_real_1640_by_1232_camera_passes_the_default_gates(tmp_path, capsys):
     camera = read_camera_info(tmp_path / "rig" / "fabscan.yaml")
     assert camera.K[1, 1] == pytest.approx(1319.60, rel=0.002)
     assert camera.K[0, 0] == pytest.approx(1322.35, rel=0.002)
+
+
+@pytest.fixture(scope="module")
+def fisheye_session(tmp_path_factory):
+    """The bundled calibration scene shot through two equidistant (fisheye) lenses."""
+    folder = tmp_path_factory.mktemp("fisheye")
+    scene = yaml.safe_load((SESSION / "truth" / "scene.yaml").read_text())
+    scene["rig"] = {
+        "cameras": [
+            {"name": name, "position_mm": [x, 0, 0], "look_at_mm": [0, 0, 700],
+             "distortion_model": "equidistant", "distortion": dist}
+            for name, x, dist in (("cam0", -120, [0.04, -0.01, 0.005, -0.001]),
+                                  ("cam1", 120, [0.03, -0.008, 0.004, -0.001]))
+        ]
+    }  # fmt: skip
+    (folder / "scene.yaml").write_text(yaml.safe_dump(scene))
+    simulate(load_scene(folder / "scene.yaml"), folder / "session")
+    return folder / "session"
+
+
+def test_fisheye_cameras_calibrate_end_to_end(fisheye_session, tmp_path, capsys):
+    """A first rig file of plumb_bob cameras, lenses told equidistant on the command line.
+    Measured: fx within 0.05 %, principal point within 0.63 px (the fisheye model's higher
+    terms are loosely held by a board that covers 40 % of the image), 0.04 px RMS; cam1 0.08°
+    and 0.05 mm off; rectified rows 0.03 px apart."""
+    out = tmp_path / "rig"
+    status = main(["calibrate", "all", "--session", str(fisheye_session), "--board", str(BOARD),
+                   "--rig", str(TRUTH), "--distortion-model", "equidistant", "--out", str(out),
+                   "--quiet"])  # fmt: skip
+    printed = capsys.readouterr().out
+    assert status == 0, printed
+    assert "stereo rectified row error" in printed
+    truth = load_rig_calibration(fisheye_session / "calibration" / "rig.yaml")
+    rig = load_rig_calibration(out / "rig.yaml")
+    for true, found in zip(truth.cameras, rig.cameras, strict=True):
+        assert found.distortion_model == "equidistant"
+        assert np.allclose(np.diag(found.K)[:2] / np.diag(true.K)[:2], 1.0, atol=0.002)
+        assert np.allclose(found.K[:2, 2], true.K[:2, 2], atol=1.0)
+    error = np.linalg.inv(truth.T_sensor_cam[1]) @ rig.T_sensor_cam[1]
+    assert np.degrees(Rotation.from_matrix(error[:3, :3]).magnitude()) < 0.15
+    assert np.linalg.norm(error[:3, 3]) < 0.5
+    assert read_rectification(out / "cam1.yaml").baseline_mm == pytest.approx(240.0, abs=0.5)

@@ -150,6 +150,8 @@ def test_keys_that_ros_does_not_write_are_ignored(tmp_path):
 
 
 K_DATA = [500.0, 0.0, 320.0, 0.0, 500.0, 240.0, 0.0, 0.0, 1.0]
+NOT_A_ROTATION = [2.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
+BAD_LAST_ROW = [500.0, 0.0, 320.0, 0.0, 0.0, 500.0, 240.0, 0.0, 1.0, 0.0, 0.0, 0.0]
 
 
 @pytest.mark.parametrize(
@@ -170,10 +172,23 @@ K_DATA = [500.0, 0.0, 320.0, 0.0, 500.0, 240.0, 0.0, 0.0, 1.0]
         ("camera_matrix", [1, 2, 3], "camera_matrix", "a mapping"),
         ("distortion_coefficients.cols", 4, "distortion_coefficients.cols", "5 for plumb_bob"),
         ("distortion_coefficients.data", [0.0] * 4, "distortion_coefficients.data", "5 numbers"),
-        ("distortion_model", "equidistant", "distortion_model", "plumb_bob, rational_polynomial"),
+        ("distortion_model", "fisheye", "distortion_model", "rational_polynomial, equidistant"),
+        ("distortion_model", "equidistant", "distortion_coefficients.cols", "4 for equidistant"),
         ("distortion_model", "rational_polynomial", "distortion_coefficients.cols", "8"),
         ("projection_matrix.cols", 3, "projection_matrix.cols", "expected 4, got 3"),
         ("rectification_matrix.data", [1.0] * 8, "rectification_matrix.data", "9 numbers"),
+        (
+            "rectification_matrix.data",
+            NOT_A_ROTATION,
+            "rectification_matrix.data",
+            "a rotation",
+        ),
+        (
+            "projection_matrix.data",
+            BAD_LAST_ROW,
+            "projection_matrix.data",
+            "[0, 0, 1, 0]",
+        ),
         ("image_width", -3, "image_width", "integer >= 1"),
         ("image_height", 480.0, "image_height", "an integer"),
         ("camera_name", "", "camera_name", "non-empty string"),

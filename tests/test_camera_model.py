@@ -15,7 +15,7 @@ W, H = 640, 480
 
 @st.composite
 def mild_cameras(draw) -> CameraModel:
-    """Cameras whose distortion is invertible over the whole image, both models.
+    """Cameras whose distortion is invertible over the whole image, every model.
 
     With fx, fy >= 588 px every pixel is within normalised distorted radius 0.72 of the principal
     point, and over these coefficient ranges r * radial(r) rises to at least 0.81 before it
@@ -59,7 +59,12 @@ def test_project_agrees_with_opencv(camera, seed):
     # Within and a little beyond the field of view, where the distortion model is meant to hold.
     z = rng.uniform(50.0, 1000.0, size=(200, 1))
     points = np.hstack([rng.uniform([-0.9, -0.7], [0.9, 0.7], size=(200, 2)) * z, z])
-    expected, _ = cv2.projectPoints(points, np.zeros(3), np.zeros(3), camera.K, camera.dist)
+    if camera.distortion_model == "equidistant":
+        expected, _ = cv2.fisheye.projectPoints(
+            points.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), camera.K, camera.dist
+        )
+    else:
+        expected, _ = cv2.projectPoints(points, np.zeros(3), np.zeros(3), camera.K, camera.dist)
     np.testing.assert_allclose(camera.project(points), expected.reshape(-1, 2), rtol=0, atol=1e-9)
 
 
@@ -92,6 +97,29 @@ def test_undistort_gives_nan_where_distortion_has_no_inverse():
     xy = camera.undistort([[cx + 0.2 * fx, cy], [cx + 0.5 * fx, cy]])
     assert np.all(np.isfinite(xy[0]))
     assert np.all(np.isnan(xy[1]))
+
+
+@given(mild_cameras())
+def test_undistort_agrees_with_opencv(camera):
+    pixels = image_pixels(step=32).reshape(-1, 1, 2)
+    undistort = cv2.fisheye.undistortPoints if camera.distortion_model == "equidistant" else (
+        cv2.undistortPoints
+    )  # fmt: skip
+    criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-14)
+    expected = undistort(pixels, camera.K, camera.dist, criteria=criteria).reshape(-1, 2)
+    np.testing.assert_allclose(camera.undistort(pixels.reshape(-1, 2)), expected, atol=1e-9)
+
+
+def test_a_fisheye_sees_no_further_than_90_degrees():
+    # theta_d = theta (1 - 0.3 theta^2) peaks at theta = 1.05 rad (theta_d 0.70): past it, none.
+    camera = CameraModel.from_fov(
+        "f", W, H, 120.0, dist=[-0.3, 0.0, 0.0, 0.0], distortion_model="equidistant"
+    )
+    fx, cx, cy = camera.K[0, 0], camera.K[0, 2], camera.K[1, 2]
+    xy = camera.undistort([[cx + 0.5 * fx, cy], [cx + 0.75 * fx, cy]])
+    assert np.all(np.isfinite(xy[0]))
+    assert np.all(np.isnan(xy[1]))
+    np.testing.assert_allclose(camera.distort(xy[:1]), [[cx + 0.5 * fx, cy]], atol=1e-9)
 
 
 def test_single_points_keep_their_shape():

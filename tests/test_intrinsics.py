@@ -111,6 +111,54 @@ def test_exact_projections_give_the_camera_back() -> None:
     assert result.camera.distortion_model == "plumb_bob"
 
 
+def test_exact_fisheye_projections_give_the_camera_back() -> None:
+    camera = CameraModel.from_fov(
+        "f", 640, 480, 100.0, dist=[0.04, -0.01, 0.005, -0.001], distortion_model="equidistant"
+    )
+    board = Board("chessboard", (9, 6), 25.0)
+    views = _synthetic_views(camera, board, 12)
+    result = calibrate_intrinsics(
+        views, "f", distortion_model="equidistant", outlier_factor=math.inf
+    )
+    assert result.camera.distortion_model == "equidistant"
+    assert len(result.per_view_px) == 12
+    assert result.rms_px < 1e-3
+    assert max(result.per_view_px.values()) < 1e-3
+    np.testing.assert_allclose(result.camera.K, camera.K, atol=1e-2)
+    np.testing.assert_allclose(result.camera.dist, camera.dist, atol=1e-3)
+
+
+def test_rational_model_gives_eight_coefficients() -> None:
+    camera = CameraModel.from_fov(
+        "r",
+        640,
+        480,
+        60.0,
+        dist=[-0.1, 0.02, 0, 0, 0, 0.01, 0, 0],
+        distortion_model="rational_polynomial",
+    )
+    views = _synthetic_views(camera, Board("chessboard", (9, 6), 25.0), 10)
+    result = calibrate_intrinsics(views, "r", distortion_model="rational_polynomial")
+    assert result.camera.distortion_model == "rational_polynomial"
+    assert result.camera.dist.shape == (8,)
+    assert result.rms_px < 1e-3
+
+
+@pytest.mark.parametrize(
+    ("options", "message"),
+    [
+        ({"distortion_model": "kannala"}, "distortion_model: expected one of"),
+        ({"distortion_model": "equidistant", "fix_aspect_ratio": True}, "fix_aspect_ratio"),
+        ({"flags": cv2.CALIB_RATIONAL_MODEL}, "CALIB_RATIONAL_MODEL"),
+    ],
+)
+def test_model_options_that_do_not_fit_are_errors(options: dict, message: str) -> None:
+    camera = CameraModel.from_fov("c", 640, 480, 55.0)
+    views = _synthetic_views(camera, Board("chessboard", (9, 6), 25.0), 4)
+    with pytest.raises(ValueError, match=message):
+        calibrate_intrinsics(views, "c", **options)
+
+
 def test_too_few_views_is_an_error() -> None:
     camera = CameraModel.from_fov("c", 640, 480, 55.0)
     views = _synthetic_views(camera, Board("chessboard", (9, 6), 25.0), 2)

@@ -14,6 +14,7 @@ from stripescan.calibration.rig_calibration import load_rig_calibration
 from stripescan.config.scene import load_scene
 from stripescan.drivers.session import SessionReader
 from stripescan.simulator.record import STRIPES_FILE, VOXELS_FILE, simulate
+from stripescan.simulator.simulated_rig import read_sim_rig
 from stripescan.utils.transforms import invert
 from stripescan.utils.validation import FieldError
 from tests.helpers.simulated import floor_and, read_truth, short_scene
@@ -172,3 +173,21 @@ def test_scene_errors_name_the_file_and_field(tmp_path, edit, field):
         load_scene(path)
     assert err.value.field == field
     assert str(path) in str(err.value) and field in str(err.value)
+
+
+@pytest.mark.parametrize(
+    ("fields", "field"),
+    [
+        ({"distortion": [0.1] * 6}, "distortion"),
+        ({"distortion_model": "equidistant"}, "distortion"),
+        ({"distortion_model": "fisheye", "distortion": [0.1] * 4}, "distortion_model"),
+    ],
+)
+def test_a_simulated_camera_has_as_many_coefficients_as_its_model(tmp_path, fields, field):
+    camera = {"name": "cam0", "position_mm": [0, 0, 0], "look_at_mm": [0, 0, 500]}
+    with pytest.raises(FieldError) as err:
+        read_sim_rig(tmp_path / "scene.yaml", {"cameras": [{**camera, **fields}]})
+    assert err.value.field == f"rig.cameras[0].{field}"
+    fisheye = {**camera, "distortion_model": "equidistant", "distortion": [0.1, 0, 0, 0]}
+    rig = read_sim_rig(tmp_path / "scene.yaml", {"cameras": [fisheye]})
+    assert rig.cameras[0].distortion_model == "equidistant"

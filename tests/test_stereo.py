@@ -13,11 +13,11 @@ from stripescan.calibration.stereo import calibrate_stereo
 from stripescan.calibration.targets import Board, Detection, ViewSet, detect_views, load_board
 from stripescan.utils.transforms import invert
 from stripescan.workflows.calibration_images import (
-    images_from_folder,
     images_from_session,
     pairs_from_session,
 )
 from tests.conftest import ROOT, SESSIONS, SHARED_DATA
+from tests.helpers.calibration_views import opencv_stereo
 
 OPENCV_STEREO = SHARED_DATA / "opencv_stereo"
 CALIBRATION_SESSION = SESSIONS / "calibration"
@@ -54,10 +54,17 @@ def test_simulated_session_recovers_true_extrinsics() -> None:
     assert np.linalg.norm(result.T_cam0_cam1[:3, 3] - T_true[:3, 3]) < 1.0
 
 
-def _synthetic_pair(half_turn_cam1: set[int]) -> tuple[ViewSet, ViewSet, CameraModel, np.ndarray]:
-    """Exact projections into two cameras 200 mm apart; cam1's corners of the views in
-    ``half_turn_cam1`` are labelled from the grid's other end, as a detector may do."""
-    camera = CameraModel.from_fov("c", 640, 480, 60.0, dist=[-0.05, 0.01, 0.0, 0.0, 0.0])
+PLUMB_BOB = CameraModel.from_fov("c", 640, 480, 60.0, dist=[-0.05, 0.01, 0.0, 0.0, 0.0])
+FISHEYE = CameraModel.from_fov(
+    "c", 640, 480, 90.0, dist=[0.03, -0.01, 0.004, -0.001], distortion_model="equidistant"
+)
+
+
+def _synthetic_pair(
+    half_turn_cam1: set[int], camera: CameraModel = PLUMB_BOB
+) -> tuple[ViewSet, ViewSet, CameraModel, np.ndarray]:
+    """Exact projections into two ``camera``s about 200 mm apart; cam1's corners of the views
+    in ``half_turn_cam1`` are labelled from the grid's other end, as a detector may do."""
     T_cam0_cam1 = np.eye(4)
     T_cam0_cam1[:3, :3] = cv2.Rodrigues(np.array([0.0, -0.2, 0.0]))[0]
     T_cam0_cam1[:3, 3] = [200.0, 0.0, 20.0]
@@ -82,12 +89,15 @@ def _synthetic_pair(half_turn_cam1: set[int]) -> tuple[ViewSet, ViewSet, CameraM
 
 
 @pytest.mark.parametrize("half_turned", [set(), {1, 4}])
-def test_half_turned_labels_are_settled(half_turned: set[int]) -> None:
-    views0, views1, camera, T_true = _synthetic_pair(half_turned)
+@pytest.mark.parametrize("lens", [PLUMB_BOB, FISHEYE], ids=["plumb_bob", "equidistant"])
+def test_half_turned_labels_are_settled(half_turned: set[int], lens: CameraModel) -> None:
+    views0, views1, camera, T_true = _synthetic_pair(half_turned, lens)
     result = calibrate_stereo(views0, views1, camera, camera)
     assert result.views == tuple(f"v{k}" for k in range(6))
     assert result.rms_px < 1e-3
     assert result.epipolar_px < 1e-3
+    assert result.rectified_row_px < 1e-3
+    assert result.baseline_mm == pytest.approx(np.linalg.norm(T_true[:3, 3]), abs=1e-3)
     np.testing.assert_allclose(result.T_cam0_cam1, T_true, atol=1e-3)
 
 
@@ -108,19 +118,12 @@ def test_pairs_by_callable_and_no_pairs_is_an_error() -> None:
 
 @pytest.mark.skipif(not OPENCV_STEREO.is_dir(), reason=f"{OPENCV_STEREO} is absent")
 def test_opencv_stereo_pairs_calibrate() -> None:
-    board = load_board(BOARDS / "opencv-chessboard.yaml")
-    images = images_from_folder(OPENCV_STEREO)
-    views, cameras = [], []
-    for side in ("left", "right"):
-        found = detect_views(board, [(n, im) for n, im in images if n.startswith(side)])
-        views.append(found)
-        cameras.append(calibrate_intrinsics(found, side, fix_aspect_ratio=True).camera)
-    result = calibrate_stereo(
-        *views, *cameras, pair_names=lambda name: name.replace("left", "right")
-    )
+    result = opencv_stereo()
     assert len(result.views) >= 12
     assert result.rms_px < 1.0
     assert result.epipolar_px < 0.5
+    # Measured 0.119 px: ROS camera_calibration's epipolar figure of a good pair.
+    assert result.rectified_row_px < 0.25
     # The cameras sit side by side: the baseline is mostly along x.
     baseline = result.T_cam0_cam1[:3, 3]
     assert abs(baseline[0]) > 5 * np.linalg.norm(baseline[1:])

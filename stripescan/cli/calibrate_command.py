@@ -7,6 +7,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from stripescan.calibration.camera_model import DISTORTION_MODELS
 from stripescan.workflows.calibration_routine import STEPS
 
 
@@ -53,6 +54,12 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
         help="the rig in force (default RIG_DIR/rig.yaml, else the session's calibration)",
     )
     parser.add_argument("--fix-aspect-ratio", action="store_true", help="intrinsics with fx = fy")
+    parser.add_argument(
+        "--distortion-model",
+        choices=DISTORTION_MODELS,
+        help="the intrinsics' lens model: plumb_bob, rational_polynomial or equidistant "
+        "(fisheye) (default: the rig in force's; plumb_bob with --images)",
+    )
     parser.add_argument(
         "--propose-regions",
         type=float,
@@ -122,6 +129,7 @@ def run(args: argparse.Namespace) -> int:
         board,
         fix_aspect_ratio=args.fix_aspect_ratio,
         region_depth_factor=args.propose_regions,
+        distortion_model=args.distortion_model,
     )
     run = calibrate(data, in_force, steps, limits, progress=progress)
     outcome = run_outcome(run, data, steps)
@@ -174,7 +182,12 @@ def _calibrate_folder(args: argparse.Namespace, board: object, limits) -> int:
         )
         return 2
     result, gates, views = folder_intrinsics(
-        args.images, board, args.camera, fix_aspect_ratio=args.fix_aspect_ratio, limits=limits
+        args.images,
+        board,
+        args.camera,
+        distortion_model=args.distortion_model or "plumb_bob",
+        fix_aspect_ratio=args.fix_aspect_ratio,
+        limits=limits,
     )
     name = f"{args.camera}.yaml"
 

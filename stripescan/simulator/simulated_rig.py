@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from stripescan.calibration.camera_model import CameraModel
+from stripescan.calibration.camera_model import DISTORTION_MODELS, FISHEYE, CameraModel
 from stripescan.calibration.laser_imaging import Intensity
 from stripescan.calibration.rig_calibration import LaserPlane, RigCalibration
 from stripescan.simulator.scan_path import look_at
@@ -115,10 +115,17 @@ DEFAULT_DISTORTION = [-0.08, 0.02, 0.0, 0.0, 0.0]
 
 
 def _read_camera(item: FieldReader) -> tuple[CameraModel, np.ndarray]:
+    # Without a model named, the coefficient count says which: 5 plumb_bob, 8 rational.
+    by_count = {count: model for model, count in DISTORTION_MODELS.items() if model != FISHEYE}
     distortion = item.numbers("distortion", default=DEFAULT_DISTORTION)
-    if len(distortion) not in (5, 8):
+    if item.has("distortion_model"):
+        model = item.choice("distortion_model", tuple(DISTORTION_MODELS))
+    else:
+        model = by_count.get(len(distortion))
+    if model is None or len(distortion) != DISTORTION_MODELS[model]:
+        counts = ", ".join(f"{n} ({name})" for name, n in DISTORTION_MODELS.items())
         item.fail(
-            "distortion", "5 (plumb_bob) or 8 (rational_polynomial) coefficients", list(distortion)
+            "distortion", f"as many coefficients as the model takes: {counts}", list(distortion)
         )
     camera = CameraModel.from_fov(
         item.text("name"),
@@ -126,7 +133,7 @@ def _read_camera(item: FieldReader) -> tuple[CameraModel, np.ndarray]:
         int(item.number("height", default=480, positive=True)),
         item.number("hfov_deg", default=60.0, low=1.0, high=170.0),
         dist=distortion,
-        distortion_model="plumb_bob" if len(distortion) == 5 else "rational_polynomial",
+        distortion_model=model,
     )
     position = item.numbers("position_mm", (3,))
     target = item.numbers("look_at_mm", (3,))
@@ -153,7 +160,16 @@ def _read_laser(item: FieldReader) -> LaserProjector:
 def read_sim_rig(path: Path, data: Mapping[str, Any]) -> SimulatedRig:
     """The simulated head from a scene's ``rig`` mapping, defaults filling what is absent."""
     rig = FieldReader(path, data, "rig", allowed=("name", "cameras", "lasers", "T_flange_sensor"))
-    cam_fields = ("name", "width", "height", "hfov_deg", "distortion", "position_mm", "look_at_mm")
+    cam_fields = (
+        "name",
+        "width",
+        "height",
+        "hfov_deg",
+        "distortion",
+        "distortion_model",
+        "position_mm",
+        "look_at_mm",
+    )
     cameras = [_read_camera(c) for c in rig.items("cameras", cam_fields, default=DEFAULT_CAMERAS)]
     laser_fields = (
         "id",

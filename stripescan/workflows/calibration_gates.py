@@ -55,7 +55,9 @@ REASONS = {
     "coverage": "share of a 10 x 10 grid of image cells holding a corner: distortion is only "
     "known where corners were",
     "stereo_rms_px": "stereo reprojection RMS with both cameras' intrinsics fixed",
-    "epipolar_px": "distance of a corner from its epipolar line in the other camera",
+    "epipolar_px": "distance of a corner from its epipolar line in the other camera, and the "
+    "row difference of a corner and its partner in the rectified images (ROS "
+    "camera_calibration's epipolar figure)",
     "laser_residual_mm": "RMS distance of the stripe's points on the board from the fitted plane",
     "board_spread_deg": "least angle between the board's poses in the laser views: planes "
     "through one board pose are not fixed",

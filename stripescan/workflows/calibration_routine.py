@@ -78,6 +78,8 @@ class CalibrationData:
     # Propose each laser's image regions for depths this factor beyond those its stripe was
     # seen at on the board (None: keep the rig in force's regions).
     region_depth_factor: float | None = None
+    # The intrinsics' lens model (None: each camera keeps the rig in force's model).
+    distortion_model: str | None = None
     notes: list[str] = field(default_factory=list)  # what the steps chose or left out
     # per-view residuals the steps found, for the report: what -> view name -> RMS px
     per_view_px: dict[str, dict[str, float]] = field(default_factory=dict)
@@ -91,6 +93,7 @@ class CalibrationData:
         fix_aspect_ratio: bool = False,
         stripes: StripeSettings | None = None,
         region_depth_factor: float | None = None,
+        distortion_model: str | None = None,
     ) -> CalibrationData:
         views, sweeps = session_views(session, board)
         return cls(
@@ -101,6 +104,7 @@ class CalibrationData:
             fix_aspect_ratio,
             stripes or StripeSettings(),
             region_depth_factor,
+            distortion_model,
         )
 
     def __post_init__(self) -> None:
@@ -171,27 +175,35 @@ def folder_intrinsics(
     board: Board,
     name: str,
     *,
+    distortion_model: str = "plumb_bob",
     fix_aspect_ratio: bool = False,
     limits: GateLimits = GateLimits(),  # noqa: B008 - frozen, so a safe default
 ) -> tuple[IntrinsicsResult, list[Gate], ViewSet]:
-    """One camera's intrinsics from a folder of board images, their gates, and the board's
-    detections. ``name`` names its camera_info file: a plain file name (FieldError else)."""
+    """One camera's intrinsics in ``distortion_model`` from a folder of board images, their
+    gates, and the board's detections. ``name`` names its camera_info file: a plain file name
+    (FieldError else)."""
     if not is_file_name(name):
         raise FieldError("--camera", FILE_NAME_EXPECTED, repr(name))
     views = detect_views(board, images_from_folder(folder), chessboard_method=CORNER_DETECTOR)
-    result = calibrate_intrinsics(views, name, fix_aspect_ratio=fix_aspect_ratio)
+    result = calibrate_intrinsics(
+        views, name, distortion_model=distortion_model, fix_aspect_ratio=fix_aspect_ratio
+    )
     return result, intrinsics_gates(result, limits), views
 
 
 def intrinsics_step(
     data: CalibrationData, rig: RigCalibration, limits: GateLimits
 ) -> tuple[RigCalibration, list]:
-    """Every camera's intrinsics from its board views. Views dropped as outliers (a corner
-    mislocated) are dropped from ``data`` for the later steps too."""
+    """Every camera's intrinsics from its board views, in the lens model ``data`` asks for or
+    else the rig in force's. Views dropped as outliers (a corner mislocated) are dropped from
+    ``data`` for the later steps too."""
     cameras, gates = [], []
     for model in rig.cameras:
         result = calibrate_intrinsics(
-            data.views[model.name], model.name, fix_aspect_ratio=data.fix_aspect_ratio
+            data.views[model.name],
+            model.name,
+            distortion_model=data.distortion_model or model.distortion_model,
+            fix_aspect_ratio=data.fix_aspect_ratio,
         )
         cameras.append(result.camera)
         if result.dropped:
@@ -220,6 +232,24 @@ def stereo_step(
         Gate("stereo reprojection RMS", stereo.rms_px, limits.px("stereo_rms_px", *size), "px"),
         Gate("stereo epipolar error", stereo.epipolar_px, limits.px("epipolar_px", *size), "px"),
     ]
+    if np.isfinite(stereo.rectified_row_px):
+        gates.append(
+            Gate(
+                "stereo rectified row error",
+                stereo.rectified_row_px,
+                limits.px("epipolar_px", *size),
+                "px",
+            )
+        )
+        data.notes.append(
+            f"stereo: {camera0.name} and {camera1.name}'s camera_info files carry the pair's "
+            f"rectification (R, P; baseline {stereo.baseline_mm:.2f} mm)"
+        )
+    else:
+        data.notes.append(
+            f"stereo: {camera0.name} and {camera1.name} have no common rectified images (one in "
+            "front of the other, or facing apart): their camera_info files carry none"
+        )
     T_sensor_cam = (rig.T_sensor_cam[0], rig.T_sensor_cam[0] @ stereo.T_cam0_cam1)
     return replace(rig, T_sensor_cam=T_sensor_cam), gates
 

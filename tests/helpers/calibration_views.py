@@ -1,5 +1,6 @@
 """Calibration views for tests and benchmarks: the bundled simulated calibration session view
-by view, with the board's detected and true poses, and OpenCV's own left-camera sample views."""
+by view, with the board's detected and true poses, and OpenCV's own sample views: the left
+camera's, and the stereo pairs calibrated."""
 
 from __future__ import annotations
 
@@ -8,8 +9,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from stripescan.calibration.intrinsics import calibrate_intrinsics
 from stripescan.calibration.laser_planes import PlaneView
 from stripescan.calibration.rig_calibration import LaserPlane, RigCalibration, load_rig_calibration
+from stripescan.calibration.stereo import StereoResult, calibrate_stereo
 from stripescan.calibration.targets import (
     Board,
     Detection,
@@ -124,3 +127,16 @@ def left_views() -> ViewSet:
     images = [(n, im) for n, im in images_from_folder(OPENCV_STEREO) if n.startswith("left")]
     # OpenCV's sample detects with findChessboardCorners + cornerSubPix; see calibration.targets.
     return detect_views(board, images, chessboard_method="subpix")
+
+
+def opencv_stereo() -> StereoResult:
+    """OpenCV's stereo pairs calibrated: each camera's intrinsics (fx = fy, as OpenCV's sample
+    calibrates), then the pair, left02.jpg with right02.jpg and so on."""
+    board = load_board(BOARDS / "opencv-chessboard.yaml")
+    images = images_from_folder(OPENCV_STEREO)
+    views, cameras = [], []
+    for side in ("left", "right"):
+        found = detect_views(board, [(n, im) for n, im in images if n.startswith(side)])
+        views.append(found)
+        cameras.append(calibrate_intrinsics(found, side, fix_aspect_ratio=True).camera)
+    return calibrate_stereo(*views, *cameras, pair_names=lambda name: name.replace("left", "right"))
