@@ -118,15 +118,17 @@ def _common(d0: Detection, d1: Detection) -> tuple[np.ndarray, np.ndarray, np.nd
     return d0.object_points[i0], d0.image_points[i0], d1.image_points[i1]
 
 
-def _epipolar_px(
+def _epipolar_figures(
     T_cam0_cam1: np.ndarray,
     camera0: CameraModel,
     camera1: CameraModel,
     pixels0: np.ndarray,
     pixels1: np.ndarray,
-) -> float:
-    """Mean |distance| (px) of undistorted corners to their partners' epipolar lines, each
-    camera's undistorted image drawn through its own K."""
+) -> tuple[float, float]:
+    """How far the corners keep to the pair's epipolar geometry (px): the mean |distance| of
+    undistorted corners to their partners' epipolar lines (each camera's undistorted image
+    drawn through its own K), and the mean |row difference| of corner and partner in the
+    rectified images (nan for a pair without them)."""
     T_cam1_cam0 = invert(T_cam0_cam1)
     tx, ty, tz = T_cam1_cam0[:3, 3]
     essential = np.array([[0.0, -tz, ty], [tz, 0.0, -tx], [-ty, tx, 0.0]]) @ T_cam1_cam0[:3, :3]
@@ -137,23 +139,13 @@ def _epipolar_px(
     lines0 = h1 @ F  # in image 0, of the cam1 corners
     d1 = np.abs(np.sum(lines1 * h1, axis=1)) / np.hypot(lines1[:, 0], lines1[:, 1])
     d0 = np.abs(np.sum(lines0 * h0, axis=1)) / np.hypot(lines0[:, 0], lines0[:, 1])
-    return float(np.mean(np.concatenate((d0, d1))))
-
-
-def _rectified_row_px(
-    T_cam0_cam1: np.ndarray,
-    camera0: CameraModel,
-    camera1: CameraModel,
-    pixels0: np.ndarray,
-    pixels1: np.ndarray,
-) -> float:
-    """Mean |row difference| (px) of the corners and their partners in the rectified images."""
+    epipolar = float(np.mean(np.concatenate((d0, d1))))
     pair = stereo_rectification(camera0, camera1, T_cam0_cam1)
     if pair is None:
-        return float("nan")
-    rectified0 = pair[0].pixels(camera0, pixels0)
-    rectified1 = pair[1].pixels(camera1, pixels1)
-    return float(np.nanmean(np.abs(rectified0[:, 1] - rectified1[:, 1])))
+        return epipolar, float("nan")
+    rows0 = pair[0].pixels(camera0, pixels0)[:, 1]
+    rows1 = pair[1].pixels(camera1, pixels1)[:, 1]
+    return epipolar, float(np.nanmean(np.abs(rows0 - rows1)))
 
 
 def _stereo_calibrate(
@@ -225,12 +217,14 @@ def calibrate_stereo(
         list(objects), list(pixels0), list(pixels1), camera0, camera1
     )
     T_cam0_cam1 = invert(T_cam1_cam0)
-    corners = (camera0, camera1, np.concatenate(pixels0), np.concatenate(pixels1))
+    epipolar, rectified_row = _epipolar_figures(
+        T_cam0_cam1, camera0, camera1, np.concatenate(pixels0), np.concatenate(pixels1)
+    )
     return StereoResult(
         T_cam0_cam1=T_cam0_cam1,
         rms_px=rms,
-        epipolar_px=_epipolar_px(T_cam0_cam1, *corners),
-        rectified_row_px=_rectified_row_px(T_cam0_cam1, *corners),
+        epipolar_px=epipolar,
+        rectified_row_px=rectified_row,
         baseline_mm=float(np.linalg.norm(T_cam0_cam1[:3, 3])),
         views=tuple(d0.name for d0, _ in pairs),
     )
