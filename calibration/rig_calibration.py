@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import os
 import re
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
@@ -60,6 +60,9 @@ from .laser_imaging import (
     read_region,
 )
 from .rectification import Rectification, stereo_rectification
+
+RIG_YAML = "rig.yaml"
+"""The rig file's name in a session's calibration folder and in a rig folder."""
 
 FORMAT_VERSION = 2
 _PLAIN_FORMAT_VERSION = 1  # the version of a file without intensities or regions
@@ -301,6 +304,12 @@ def _pose_node(T: np.ndarray) -> dict[str, list[float]]:
         "position_mm": [float(v) for v in position],
         "quaternion_xyzw": [float(v) for v in quaternion],
     }
+
+
+def rig_calibration_writer(rig: RigCalibration) -> Callable[[Path], None]:
+    """A function that saves ``rig`` into a calibration folder (its ``rig.yaml`` and camera
+    files), for a session writer to call before the session appears."""
+    return lambda folder: save_rig_calibration(rig, Path(folder) / RIG_YAML)
 
 
 def save_rig_calibration(rig: RigCalibration, path: str | os.PathLike[str]) -> None:

@@ -12,13 +12,16 @@ import threading
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 
+from stripescan.calibration.rig_calibration import load_rig_calibration
 from stripescan.cli import main
 from stripescan.drivers.boards.board_dialects import BOARD_DIALECTS
 from stripescan.drivers.emulator.board_emulator import BoardEmulator
 from stripescan.drivers.session import SessionReader
+from stripescan.utils.fault_points import KILL_AT
 from tests.conftest import ROOT, SESSIONS
 
 FIXTURE = SESSIONS / "fig10"
@@ -84,12 +87,16 @@ def wait_until(condition, timeout_s: float, what: str) -> None:
         time.sleep(0.005)
 
 
-def start_scan(rig: Path, board: str, out: Path, *extra: str) -> subprocess.Popen:
-    """``stripescan scan`` in its own process, as a user would run it."""
+def start_scan(
+    rig: Path, board: str, out: Path, *extra: str, kill_at: str | None = None
+) -> subprocess.Popen:
+    """``stripescan scan`` in its own process, as a user would run it; ``kill_at`` names the
+    point (``stripescan.utils.fault_points``) where it is to die by SIGKILL."""
     command = [sys.executable, "-m", "stripescan.cli", "scan", "--rig", str(rig)]
     command += ["--board", board, "--out", str(out), "--quiet", *extra]
+    env = os.environ if kill_at is None else {**os.environ, KILL_AT: kill_at}
     return subprocess.Popen(
-        command, stderr=subprocess.PIPE, text=True, cwd=ROOT, preexec_fn=_default_sigint
+        command, stderr=subprocess.PIPE, text=True, cwd=ROOT, preexec_fn=_default_sigint, env=env
     )
 
 
@@ -259,3 +266,57 @@ def test_a_rig_that_cannot_start_leaves_nothing_behind(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "no-such-tty" in err and "no session was recorded" in err
     assert not out.exists()
+
+
+def test_a_scan_killed_while_it_creates_the_session_leaves_nothing_to_clear(tmp_path, capsys):
+    """SIGKILL with frames.csv, the folders, the calibration and session.yaml staged but not
+    yet in place: no half-made session at --out, and a plain scan there then works and removes
+    the staging folder."""
+    out = tmp_path / "s"
+    rig = rig_file(tmp_path)
+    with BoardEmulator() as emulator:
+        killed = start_scan(rig, emulator.device, out, "--sweeps", "1", kill_at="session-staged")
+        _, err = killed.communicate(timeout=60)
+        assert killed.returncode == -signal.SIGKILL, err
+        assert not out.exists()
+        assert [p.name.split(".")[1] for p in tmp_path.glob(".s.*")] == ["s"]
+        status = main(["scan", "--rig", str(rig), "--board", emulator.device, "--out", str(out),
+                       "--sweeps", "1", "--quiet"])  # fmt: skip
+        assert status == 0, capsys.readouterr().err
+    assert list(tmp_path.glob(".s.*")) == []
+    assert assert_same_frames(out, 8).complete
+    assert main(["info", str(out)]) == 0
+    assert "calibration: rig 'sim-rig'" in capsys.readouterr().out
+
+
+def test_a_session_without_its_calibration_is_not_complete_until_resumed(tmp_path, capsys):
+    """A session cut off before its calibration was written (as one made before creation was
+    atomic could be): info says so and exits 1; --resume writes it."""
+    out = partial_copy(4, tmp_path / "cut")
+    shutil.rmtree(out / "calibration")
+    (out / "calibration").mkdir()
+    assert main(["info", str(out)]) == 1
+    assert "calibration: unusable" in capsys.readouterr().out
+    with BoardEmulator() as emulator:
+        status = main(["scan", "--rig", str(rig_file(tmp_path)), "--board", emulator.device,
+                       "--out", str(out), "--resume", "--quiet"])  # fmt: skip
+        assert status == 0, capsys.readouterr().err
+    assert main(["info", str(out)]) == 0
+    written = load_rig_calibration(out / "calibration" / "rig.yaml")
+    recorded = load_rig_calibration(FIXTURE / "calibration" / "rig.yaml")
+    np.testing.assert_allclose(written.T_flange_sensor, recorded.T_flange_sensor, atol=1e-12)
+    assert [laser.offset_mm for laser in written.lasers] == [
+        laser.offset_mm for laser in recorded.lasers
+    ]
+
+
+def test_a_calibration_without_a_laser_the_session_uses_is_a_clear_error(tmp_path, capsys):
+    out = partial_copy(8, tmp_path / "cut")
+    rig = yaml.safe_load((out / "calibration" / "rig.yaml").read_text())
+    rig["lasers"] = [laser for laser in rig["lasers"] if laser["id"] != 2]
+    (out / "calibration" / "rig.yaml").write_text(yaml.safe_dump(rig))
+    assert main(["info", str(out)]) == 1
+    assert "a plane for laser 2" in capsys.readouterr().out
+    assert main(["triangulate", str(out), "--out", str(tmp_path / "t")]) == 2
+    err = capsys.readouterr().err
+    assert "rig.yaml" in err and "lasers" in err and "laser 2" in err

@@ -1,5 +1,9 @@
 """Write a recorded session so that a crash at any instant leaves a readable folder.
 
+A new session is built in a hidden staging folder beside its path and renamed into place
+whole (``stripescan.utils.staged_folders``), so a kill while it is created leaves nothing a
+user must clear by hand.
+
 Crash-safety order per frame: the PNG goes to a hidden temporary name, is fsync'd and renamed to
 its final name, the folder is fsync'd (``stripescan.utils.atomic_files``), and only then is its
 frames.csv row appended, flushed and fsync'd. So every row names a whole image, even after a
@@ -14,7 +18,8 @@ from __future__ import annotations
 import datetime
 import importlib.metadata
 import os
-from collections.abc import Mapping, Sequence
+import shutil
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from types import TracebackType
 
@@ -40,7 +45,9 @@ from stripescan.drivers.session.session_format import (
     source_problem,
 )
 from stripescan.drivers.session.session_reader import SessionReader
-from stripescan.utils.atomic_files import write_bytes_atomic
+from stripescan.utils.atomic_files import sync_folder, write_bytes_atomic
+from stripescan.utils.fault_points import reached
+from stripescan.utils.staged_folders import remove_stale, staging_folder
 from stripescan.utils.validation import is_int, is_positive_finite
 
 # Sensor noise makes deflate's string matching useless: Huffman-only coding is smaller on these
@@ -56,9 +63,11 @@ _PNG_PARAMS = [
 class SessionWriter:
     """Record frames into a new session folder (mm, s; timestamps in ns).
 
-    ``path`` must not exist or be an empty folder: nothing is ever overwritten. Use as a context
-    manager; leaving the block by an exception (KeyboardInterrupt too) closes the session as
-    "aborted", leaving it normally as "complete". Not thread-safe: write from one thread.
+    ``path`` must not exist or be an empty folder: nothing is ever overwritten. The session
+    appears there whole, with ``calibration`` (called with its calibration folder, to write
+    the rig's files) already in it. Use as a context manager; leaving the block by an
+    exception (KeyboardInterrupt too) closes the session as "aborted", leaving it normally as
+    "complete". Not thread-safe: write from one thread.
     """
 
     def __init__(
@@ -71,6 +80,7 @@ class SessionWriter:
         software_version: str | None = None,
         metadata: Mapping | None = None,
         source: Mapping | None = None,
+        calibration: Callable[[Path], object] | None = None,
     ) -> None:
         self.path = Path(path)
         self._cameras = {camera.id: camera for camera in cameras}
@@ -100,16 +110,39 @@ class SessionWriter:
         self._start_counting(())
         # Fail on unrepresentable metadata before anything is on disk.
         session_text = _dump_yaml(self._info, self.path / SESSION_YAML)
-
-        self.path.mkdir(parents=True, exist_ok=True)
-        # Exclusive creation: a second writer racing for the same folder fails here.
-        self._csv = open(self.path / FRAMES_CSV, "x", encoding="utf-8", newline="")
-        self._append_line(FRAMES_HEADER)
         self.calibration_dir = self.path / CALIBRATION_DIR
-        self.calibration_dir.mkdir()
-        for camera_id in self._cameras:
-            (self.path / camera_id).mkdir()
-        write_bytes_atomic(self.path / SESSION_YAML, session_text.encode("utf-8"))
+        self._create(session_text, calibration)
+        self._csv = open(self.path / FRAMES_CSV, "a", encoding="utf-8", newline="")
+
+    def _create(self, session_text: str, calibration: Callable[[Path], object] | None) -> None:
+        """Build the session's first files in a staging folder beside it and rename that into
+        place: a session appears whole (frames.csv's header, the folders, the calibration,
+        session.yaml) or not at all, and the next writer removes what a killed one left."""
+        remove_stale(self.path)
+        staging = staging_folder(self.path)
+        try:
+            with open(staging / FRAMES_CSV, "x", encoding="utf-8", newline="") as csv:
+                csv.write(FRAMES_HEADER + "\n")
+                csv.flush()
+                os.fsync(csv.fileno())
+            (staging / CALIBRATION_DIR).mkdir()
+            for camera_id in self._cameras:
+                (staging / camera_id).mkdir()
+            if calibration is not None:
+                calibration(staging / CALIBRATION_DIR)
+            write_bytes_atomic(staging / SESSION_YAML, session_text.encode("utf-8"))
+            reached("session-staged")
+            try:
+                # Onto nothing or an empty folder only: a writer that raced us there wins.
+                os.rename(staging, self.path)
+            except OSError as error:
+                raise FileExistsError(
+                    f"{self.path}: another session appeared there while this one was created"
+                ) from error
+        except BaseException:
+            shutil.rmtree(staging, ignore_errors=True)
+            raise
+        sync_folder(self.path.parent)
 
     @classmethod
     def resume(cls, path: str | os.PathLike[str]) -> SessionWriter:

@@ -10,8 +10,9 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
     parser = commands.add_parser(
         "info",
         help="summarise a recorded session",
-        description="Print a recorded session's rig, cameras, lasers, frame counts and status; "
-        "exit 1 if it was cut off before it completed.",
+        description="Print a recorded session's rig, cameras, lasers, frame counts, status and "
+        "calibration; exit 1 if it was cut off before it completed or its calibration is "
+        "missing or does not cover its cameras and lasers.",
     )
     parser.add_argument("session", type=Path, metavar="SESSION", help="the session folder")
     parser.set_defaults(run=run)
@@ -19,6 +20,8 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from stripescan.drivers.session import SessionReader
+    from stripescan.utils.validation import FieldError
+    from stripescan.workflows.session_triangulation import session_calibration
 
     session = SessionReader(args.session)
     sweeps = session.sweeps()
@@ -38,4 +41,10 @@ def run(args: argparse.Namespace) -> int:
         print(f"  imported by {session.source['importer']} from {session.source['from']}{lossy}")
     for warning in session.warnings:
         print(f"  warning: {warning}")
+    try:
+        rig = session_calibration(session)
+    except FieldError as error:
+        print(f"  calibration: unusable: {error}")
+        return 1
+    print(f"  calibration: rig {rig.name!r}, {len(rig.cameras)} cameras, {len(rig.lasers)} lasers")
     return 0 if session.complete else 1

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from stripescan.calibration.rig_calibration import RigCalibration, save_rig_calibration
+from stripescan.calibration.rig_calibration import RigCalibration, rig_calibration_writer
 from stripescan.drivers.session import CameraSpec, SessionWriter
 from stripescan.drivers.session.session_format import AMBIENT_LASER
 from stripescan.workflows.output_folder import staged_new_folder
@@ -85,10 +85,9 @@ def write_imported_session(
         staged_new_folder(out) as folder,
         SessionWriter(
             folder, rig_name=rig.name, cameras=[spec], lasers=lasers, source=source,
-            metadata=metadata,
+            metadata=metadata, calibration=rig_calibration_writer(rig),
         ) as writer,
     ):  # fmt: skip
-        save_rig_calibration(rig, writer.calibration_dir / "rig.yaml")
         for done, frame in enumerate(ordered, start=1):
             image = first if done == 1 else decode(frame.path)
             if image.shape != first.shape:

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from stripescan.calibration.rig_calibration import save_rig_calibration
+from stripescan.calibration.rig_calibration import rig_calibration_writer
 from stripescan.config.scene import Scene
 from stripescan.drivers.session import CameraSpec, SessionWriter
 from stripescan.simulator.imaging import read_imaging
@@ -77,11 +77,13 @@ def simulate(
     render_seconds = 0.0
     metadata = {"simulated": True, "scene": scene.name, "seed": seed}
     with SessionWriter(
-        out, rig_name=rig.name, cameras=cameras, lasers=laser_ids, metadata=metadata
+        out,
+        rig_name=rig.name,
+        cameras=cameras,
+        lasers=laser_ids,
+        metadata=metadata,
+        calibration=rig_calibration_writer(rig.calibration(imaging.laser_intensity())),
     ) as writer:
-        save_rig_calibration(
-            rig.calibration(imaging.laser_intensity()), writer.calibration_dir / "rig.yaml"
-        )
         for sweep, T_world_flange in enumerate(poses):
             position, quaternion = matrix_to_pose(T_world_flange)
             pose = (*position, *quaternion)

@@ -82,11 +82,16 @@ def _create(path: Path, suffix: str) -> tuple[int, Path]:
             continue  # 48 random bits taken already: draw again
 
 
-def _replace(temporary: Path, path: Path) -> None:
-    os.replace(temporary, path)
-    # Makes the rename itself durable, before anything that names the new file is written.
-    fd = os.open(path.parent, os.O_RDONLY)
+def sync_folder(folder: str | os.PathLike[str]) -> None:
+    """Make the renames and creations in ``folder`` durable (fsync of the folder itself)."""
+    fd = os.open(folder, os.O_RDONLY | os.O_DIRECTORY)
     try:
         os.fsync(fd)
     finally:
         os.close(fd)
+
+
+def _replace(temporary: Path, path: Path) -> None:
+    os.replace(temporary, path)
+    # Makes the rename itself durable, before anything that names the new file is written.
+    sync_folder(path.parent)

@@ -3,7 +3,9 @@ results, and an imported session.
 
 A replay's results are many files; a crash, an interrupt or a second run of the same task must
 never leave a folder that holds half of them, or mix two sessions' results. So everything is
-written into a fresh sibling folder and renamed to the final name only when whole. A folder
+written into a fresh sibling folder and put in place in one step only when whole
+(``stripescan.utils.staged_folders``: a kill at any instant leaves the old results or the new,
+and the next run removes what a killed one left beside them). A folder
 already there is replaced only when its ``report.yaml`` says it holds the results of the same
 session (by fingerprint); any other non-empty folder is refused before any work starts. A new
 session is only ever renamed into a path that does not exist or is an empty folder.
@@ -16,7 +18,6 @@ import hashlib
 import itertools
 import os
 import shutil
-import tempfile
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -24,6 +25,7 @@ from pathlib import Path
 import yaml
 
 from stripescan.drivers.session.session_format import FRAMES_CSV, SESSION_YAML
+from stripescan.utils.staged_folders import put_in_place, remove_stale, staging_folder
 
 REPORT_YAML = "report.yaml"
 
@@ -101,19 +103,13 @@ def staged_new_folder(out: str | os.PathLike[str]) -> Iterator[Path]:
 
 @contextmanager
 def _staged(out: Path, check: Callable[[Path], None]) -> Iterator[Path]:
+    remove_stale(out)  # what a killed earlier run left beside it
     check(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent))
+    staging = staging_folder(out)
     try:
         yield staging
         check(out)  # another run may have written there meanwhile
-        if out.exists() and any(out.iterdir()):
-            retired = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".old", dir=out.parent))
-            os.replace(out, retired / out.name)
-            os.replace(staging, out)
-            shutil.rmtree(retired)
-        else:
-            os.replace(staging, out)
+        put_in_place(staging, out)
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)
         raise

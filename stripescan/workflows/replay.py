@@ -32,7 +32,6 @@ from typing import Any
 
 import numpy as np
 
-from stripescan.calibration.rig_calibration import load_rig_calibration
 from stripescan.config.replay_config import ReplayConfig
 from stripescan.drivers.session import SessionReader
 from stripescan.report.replay_pictures import draw_replay_pictures
@@ -50,6 +49,7 @@ from stripescan.workflows.output_folder import (
 )
 from stripescan.workflows.session_triangulation import (
     Triangulation,
+    session_calibration,
     triangulate_session,
     triangulation_problems,
     write_clouds,
@@ -92,7 +92,7 @@ def replay(
     """
     session, out = Path(session), Path(out)
     reader = SessionReader(session)
-    rig = load_rig_calibration(reader.calibration_dir / "rig.yaml")
+    rig = session_calibration(reader)
     fingerprint = session_fingerprint(session)
     check_output(out, fingerprint)
     scene = _cad_scene(reader, cad_scene, config)

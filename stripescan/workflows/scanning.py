@@ -18,7 +18,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from stripescan import __version__
-from stripescan.calibration.rig_calibration import save_rig_calibration
+from stripescan.calibration.rig_calibration import (
+    RIG_YAML,
+    rig_calibration_writer,
+    save_rig_calibration,
+)
 from stripescan.config.rig_config import CameraConfig, RigConfig
 from stripescan.drivers.cameras.camera import Camera
 from stripescan.drivers.session import CameraSpec, SessionReader, SessionWriter
@@ -79,9 +83,11 @@ def scan(
         board.arm()
         if resume:
             writer = stack.enter_context(SessionWriter.resume(out))
+            # A session made before creation was atomic may lack it: replay needs it.
+            if not (writer.calibration_dir / RIG_YAML).is_file():
+                save_rig_calibration(config.calibration, writer.calibration_dir / RIG_YAML)
         else:
             writer = stack.enter_context(_new_session(config, out, specs))
-            save_rig_calibration(config.calibration, writer.calibration_dir / "rig.yaml")
         sweeper = Sweeper(
             cameras,
             board,
@@ -164,4 +170,5 @@ def _new_session(config: RigConfig, out: Path, specs: list[CameraSpec]) -> Sessi
             "board_dialect": config.board.dialect,
             "camera_backends": {c.id: c.backend for c in config.cameras},
         },
+        calibration=rig_calibration_writer(config.calibration),
     )

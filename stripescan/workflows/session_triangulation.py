@@ -18,10 +18,14 @@ from pathlib import Path
 import numpy as np
 
 from stripescan.calibration.planes import Plane, points_on_plane
-from stripescan.calibration.rig_calibration import RigCalibration, load_rig_calibration
+from stripescan.calibration.rig_calibration import RIG_YAML, RigCalibration, load_rig_calibration
 from stripescan.config.replay_config import TriangulationSettings
 from stripescan.drivers.session import FrameRecord, SessionReader
-from stripescan.drivers.session.session_format import AMBIENT_LASER, SessionFormatError
+from stripescan.drivers.session.session_format import (
+    AMBIENT_LASER,
+    SessionFormatError,
+    format_error,
+)
 from stripescan.triangulation.consistency import CONTRADICTED, cross_check
 from stripescan.triangulation.ply import write_points_ply, write_voxels_ply
 from stripescan.triangulation.rig_stripes import RigStripes
@@ -85,6 +89,28 @@ class Triangulation:
     clipped: int = 0
 
 
+def session_calibration(reader: SessionReader) -> RigCalibration:
+    """The calibration recorded in a session (``calibration/rig.yaml``), checked to hold every
+    camera and laser that the session's frames use; FieldError (naming the rig file) if not."""
+    path = reader.calibration_dir / RIG_YAML
+    if not path.is_file():
+        raise format_error(path, "rig.yaml", "the session's calibration", "no such file")
+    rig = load_rig_calibration(path)
+    cameras = [camera.name for camera in rig.cameras]
+    lasers = sorted(laser.id for laser in rig.lasers)
+    for spec in reader.cameras:
+        if spec.id not in cameras:
+            raise format_error(
+                path, "cameras", f"a camera {spec.id!r} (the session's)", repr(cameras)
+            )
+    for laser in reader.lasers:
+        if laser not in lasers:
+            raise format_error(
+                path, "lasers", f"a plane for laser {laser} (the session's)", repr(lasers)
+            )
+    return rig
+
+
 def triangulate_session(
     session: SessionReader | str | Path,
     settings: TriangulationSettings = TriangulationSettings(),  # noqa: B008 - frozen
@@ -102,7 +128,7 @@ def triangulate_session(
     """
     started = time.perf_counter()
     reader = session if isinstance(session, SessionReader) else SessionReader(session)
-    rig = load_rig_calibration(reader.calibration_dir / "rig.yaml") if rig is None else rig
+    rig = session_calibration(reader) if rig is None else rig
     grid = VoxelGrid(settings.lattice, settings.bounds_mm)
     stripes = RigStripes(rig, settings.stripes)
     rejected: Counter[str] = Counter()
