@@ -76,6 +76,7 @@ def run(args: argparse.Namespace) -> int:
     from stripescan.calibration.rig_calibration import load_rig_calibration
     from stripescan.calibration.targets import load_board
     from stripescan.cli.progress import ProgressBar
+    from stripescan.cli.stop_signals import report_stop, stop_signals
     from stripescan.drivers.session import SessionReader
     from stripescan.workflows.calibration_gates import GateLimits, gates_text, load_gate_limits
     from stripescan.workflows.calibration_output import file_run, rig_files, run_outcome
@@ -85,6 +86,7 @@ def run(args: argparse.Namespace) -> int:
         capture_session,
         rig_in_force_path,
     )
+    from stripescan.workflows.scanning import Terminated
 
     if args.print_gates:
         print(gates_text(), end="")
@@ -97,13 +99,19 @@ def run(args: argparse.Namespace) -> int:
     if args.images is not None:
         return _calibrate_folder(args, board, limits)
     if args.capture is not None:
-        summary = capture_session(
-            args.capture,
-            args.out,
-            sweeps=args.sweeps,
-            board_port=args.laser_port,
-            progress=ProgressBar("capture", quiet=args.quiet),
-        )
+        with stop_signals():
+            try:
+                summary = capture_session(
+                    args.capture,
+                    args.out,
+                    sweeps=args.sweeps,
+                    board_port=args.laser_port,
+                    progress=ProgressBar("capture", quiet=args.quiet),
+                )
+            except KeyboardInterrupt:
+                return report_stop("calibrate", "interrupted", args.out / "capture", 130)
+            except Terminated:
+                return report_stop("calibrate", "terminated", args.out / "capture", 143)
         print(
             f"captured {summary.frames_written} frames in {summary.sweeps} sweeps into "
             f"{summary.path}"

@@ -4,8 +4,6 @@ session), with the lasers off on every way out."""
 from __future__ import annotations
 
 import argparse
-import signal
-import sys
 from pathlib import Path
 
 
@@ -37,52 +35,34 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from stripescan.cli.progress import ProgressBar
+    from stripescan.cli.stop_signals import report_stop, stop_signals
     from stripescan.config.rig_config import load_rig_config
     from stripescan.drivers.boards.laser_board import BoardError
     from stripescan.drivers.cameras.camera import CameraError
     from stripescan.workflows.scanning import Terminated, scan
 
     config = load_rig_config(args.rig)
-
-    def terminate(signum: int, frame: object) -> None:
-        raise Terminated
-
-    # A closed terminal (SIGHUP) must switch the lasers off as SIGTERM does, not kill outright.
-    stops = [s for s in (signal.SIGTERM, getattr(signal, "SIGHUP", None)) if s is not None]
-    previous = {s: signal.signal(s, terminate) for s in stops}
-    try:
-        summary = scan(
-            config,
-            args.out,
-            sweeps=args.sweeps,
-            resume=args.resume,
-            board_port=args.board,
-            progress=ProgressBar("sweeps", quiet=args.quiet),
-        )
-    except KeyboardInterrupt:
-        return _stopped("interrupted", args.out, 130)
-    except Terminated:
-        return _stopped("terminated", args.out, 143)
-    except (BoardError, CameraError) as exc:
-        return _stopped(str(exc), args.out, 1)
-    finally:
-        for number, handler in previous.items():
-            signal.signal(number, handler)
+    # A closed terminal (SIGHUP) switches the lasers off as SIGTERM does, not kill outright;
+    # the handlers stay while the stop is reported, so a second signal cannot break that off.
+    with stop_signals():
+        try:
+            summary = scan(
+                config,
+                args.out,
+                sweeps=args.sweeps,
+                resume=args.resume,
+                board_port=args.board,
+                progress=ProgressBar("sweeps", quiet=args.quiet),
+            )
+        except KeyboardInterrupt:
+            return report_stop("scan", "interrupted", args.out, 130)
+        except Terminated:
+            return report_stop("scan", "terminated", args.out, 143)
+        except (BoardError, CameraError) as exc:
+            return report_stop("scan", str(exc), args.out, 1)
     verb = "resumed" if summary.resumed else "recorded"
     print(
         f"{summary.path}: {verb} {summary.frames_written} frames in {summary.seconds:.1f} s; "
         f"{summary.frames_total} frames in {summary.sweeps} sweeps"
     )
     return 0
-
-
-def _stopped(reason: str, out: Path, status: int) -> int:
-    """Say why a scan stopped and what of the session is kept; return the exit status."""
-    from stripescan.drivers.session import SessionFormatError, SessionReader
-
-    try:
-        kept = f"{out} keeps {len(SessionReader(out))} frames (complete it with --resume)"
-    except (SessionFormatError, OSError):
-        kept = "no session was recorded"
-    print(f"stripescan scan: {reason}; the lasers are off; {kept}", file=sys.stderr)
-    return status
