@@ -158,3 +158,43 @@ def test_reading_a_missing_or_foreign_file_says_so(tmp_path):
     junk.write_bytes(b"not a ply file\n")
     with pytest.raises(ValueError, match="junk.ply"):
         read_ply_fields(junk)
+
+
+def _cut(path, keep: int):
+    data = path.read_bytes()
+    path.write_bytes(data[:keep])
+
+
+@pytest.mark.parametrize(
+    ("damage", "message"),
+    [
+        (lambda p: _cut(p, p.read_bytes().index(b"end_header\n") + 11), "ends 112 bytes short"),
+        (lambda p: _cut(p, len(p.read_bytes()) - 5), "ends 5 bytes short"),
+        (lambda p: _cut(p, 40), "expected a PLY header"),
+        (lambda p: p.write_bytes(p.read_bytes().replace(b"vertex 7", b"vertex 9")), "short"),
+    ],
+    ids=["header only", "truncated", "torn header", "count too high"],
+)
+def test_a_damaged_file_is_refused_not_read_as_far_as_it_goes(tmp_path, damage, message):
+    path = tmp_path / "voxels.ply"
+    write_points_ply(path, _points(7), {"hits": np.ones(7, np.int32)})  # 16 bytes a vertex
+    damage(path)
+    with pytest.raises(ValueError, match=message) as error:
+        read_ply_fields(path)
+    assert str(path) in str(error.value)
+
+
+def test_non_finite_points_are_refused_on_read_and_write(tmp_path):
+    path = tmp_path / "points.ply"
+    points = _points(3)
+    write_points_ply(path, points, {})
+    data = bytearray(path.read_bytes())
+    start = data.index(b"end_header\n") + 11
+    data[start + 12 : start + 16] = np.float32(np.nan).tobytes()  # vertex 1's x
+    path.write_bytes(bytes(data))
+    with pytest.raises(ValueError, match="vertex 1: expected finite"):
+        read_ply_fields(path)
+    points[2, 0] = 1e308  # finite, but not as the float32 the file stores
+    with pytest.raises(ValueError, match="finite as float32"):
+        write_points_ply(tmp_path / "huge.ply", points, {})
+    assert not (tmp_path / "huge.ply").exists()

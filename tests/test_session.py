@@ -28,6 +28,7 @@ from stripescan.drivers.session import (
     SessionReader,
     SessionWriter,
 )
+from stripescan.drivers.session.session_format import MAX_POSITION_MM
 from tests.conftest import ROOT
 
 CAMERAS = (CameraSpec("cam0", 8, 6), CameraSpec("cam1", 8, 6, "YUYV", 2500.0))
@@ -117,7 +118,7 @@ def assert_images_match(reader: SessionReader, records: list[FrameRecord]) -> No
 
 # --- round trip -----------------------------------------------------------------------------
 
-finite = st.floats(allow_nan=False, allow_infinity=False)
+position_mm = st.floats(-MAX_POSITION_MM, MAX_POSITION_MM)
 unit_quaternion = (
     st.tuples(*[st.floats(-1.0, 1.0)] * 4)
     .filter(lambda q: math.sqrt(sum(v * v for v in q)) > 0.1)
@@ -130,7 +131,7 @@ frame_metadata = st.fixed_dictionaries(
         "laser": st.sampled_from([-1, *LASERS]),
         "t_ns": st.integers(-(2**63), 2**63 - 1),
         "exposure_us": st.floats(1e-3, 1e7),
-        "pose": st.tuples(finite, finite, finite).flatmap(
+        "pose": st.tuples(position_mm, position_mm, position_mm).flatmap(
             lambda xyz: unit_quaternion.map(lambda q: xyz + q)
         ),
     }
@@ -316,6 +317,8 @@ GOOD_FRAME = dict(sweep=0, camera="cam0", laser=-1, t_ns=1, exposure_us=1.0, pos
         (image_for(0), {"pose": POSE[:6]}, "pose", "6 values"),
         (image_for(0), {"pose": (*POSE[:6], 2.0)}, "pose", "norm 2.0"),
         (image_for(0), {"pose": (math.nan, *POSE[1:])}, "pose", "nan"),
+        (image_for(0), {"pose": (1e308, *POSE[1:])}, "pose", "within 1e+07 mm"),
+        (image_for(0), {"pose": (*POSE[:3], 1e308, *POSE[4:])}, "pose", "norm 1e+308"),
     ],
 )
 def test_write_frame_refuses_bad_input(
@@ -480,6 +483,17 @@ def test_torn_middle_row_is_an_error(tmp_path: Path) -> None:
         ("laser", "5", "laser: expected -1 or one of (0, 1, 2), found 5"),
         ("exposure_us", "-3.0", "exposure_us: expected a positive number (µs), found -3.0"),
         ("qw", "0.5", "pose: expected a unit quaternion"),
+        (
+            "qw",
+            "1e308",
+            "pose: expected a unit quaternion (norm within 0.0001 of 1), found norm 1e+308",
+        ),
+        ("x", "1e308", "pose: expected a position within 1e+07 mm of the origin"),
+        (
+            "file",
+            "cam0/\0.png",
+            "file: expected a relative posix path inside the session folder (no NUL",
+        ),
         ("laser", "-1", "laser: expected one frame per camera and laser in sweep 0"),
     ],
 )

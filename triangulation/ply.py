@@ -43,10 +43,15 @@ def write_points_ply(
     points = np.asarray(points_mm)
     if points.ndim != 2 or points.shape[1] != 3 or len(points) == 0:
         raise ValueError(f"{path}: points must be (N, 3) with N ≥ 1, got shape {points.shape}")
+    with np.errstate(over="ignore"):  # an overflow is what the check below refuses
+        stored = points.astype(np.float32)
+    if not np.all(np.isfinite(stored)):
+        bad = points[~np.all(np.isfinite(stored), axis=1)][0]
+        raise ValueError(f"{path}: points must be finite as float32 (mm), got {bad.tolist()}")
     if not path.parent.is_dir():
         raise FileNotFoundError(f"{path}: no folder {path.parent} to write into")
     cloud = o3d.t.geometry.PointCloud()
-    cloud.point.positions = o3d.core.Tensor(points.astype(np.float32))
+    cloud.point.positions = o3d.core.Tensor(stored)
     for name, values in fields.items():
         cloud.point[name] = o3d.core.Tensor(_stored(path, name, values, len(points))[:, None])
     # The temporary name ends in .ply: Open3D picks the format by the extension.
@@ -69,15 +74,69 @@ def read_ply_fields(path: str | os.PathLike) -> tuple[np.ndarray, dict[str, np.n
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such PLY file")
+    vertices = _vertex_count(path)
     cloud = o3d.t.io.read_point_cloud(str(path), format="ply")
-    if "positions" not in cloud.point:
-        raise ValueError(f"{path}: Open3D could not read it as a PLY point cloud")
+    # Open3D reads a cut-off body as far as it goes, or not at all, and says nothing.
+    if "positions" not in cloud.point or len(cloud.point.positions) != vertices:
+        raise ValueError(
+            f"{path}: expected the {vertices} vertices its header declares, Open3D read "
+            f"{len(cloud.point.positions) if 'positions' in cloud.point else 0}"
+        )
     fields = {}
     for name in cloud.point:
         if name != "positions":
             values = cloud.point[name].numpy()
             fields[name] = values[:, 0] if values.shape[1:] == (1,) else values
-    return cloud.point.positions.numpy().astype(np.float64), fields
+    points = cloud.point.positions.numpy().astype(np.float64)
+    if not np.all(np.isfinite(points)):
+        row = int(np.flatnonzero(~np.all(np.isfinite(points), axis=1))[0])
+        raise ValueError(f"{path}: vertex {row}: expected finite x, y, z (mm), got {points[row]}")
+    return points, fields
+
+
+# Bytes per value of each PLY property type, by its names in the PLY specification.
+_PLY_SIZES = {"char": 1, "uchar": 1, "int8": 1, "uint8": 1, "short": 2, "ushort": 2,
+              "int16": 2, "uint16": 2, "int": 4, "uint": 4, "int32": 4, "uint32": 4,
+              "float": 4, "float32": 4, "double": 8, "float64": 8}  # fmt: skip
+_HEADER_LIMIT = 1 << 16  # bytes: far beyond any header this suite reads
+
+
+def _vertex_count(path: Path) -> int:
+    """The vertex count a PLY file's header declares, checked against the file's size when
+    the body is binary and the vertices come first with fixed-size properties; ValueError
+    naming the file for a missing or broken header or a body shorter than declared."""
+    with open(path, "rb") as handle:
+        head = handle.read(_HEADER_LIMIT)
+    end = head.find(b"end_header\n")
+    if not head.startswith(b"ply\n") or end < 0:
+        raise ValueError(f"{path}: expected a PLY header (ply ... end_header), found none")
+    lines = head[:end].decode("ascii", "replace").splitlines()
+    body_start = end + len(b"end_header\n")
+    binary = any(line.startswith("format binary") for line in lines)
+    vertices, row_bytes, element = None, 0, None
+    for line in lines:
+        words = line.split()
+        if words[:1] == ["element"]:
+            element = words[1] if len(words) == 3 else None
+            if element == "vertex":
+                if not words[2].isdigit():
+                    raise ValueError(f"{path}: element vertex: expected a count, got {words[2]!r}")
+                vertices = int(words[2])
+            elif vertices is None:
+                binary = False  # vertices not first: their bytes cannot be located here
+        elif words[:1] == ["property"] and element == "vertex":
+            size = _PLY_SIZES.get(words[1]) if len(words) == 3 else None
+            if size is None:
+                binary = False  # a list property: rows of varying size
+            row_bytes += size or 0
+    if vertices is None:
+        raise ValueError(f"{path}: expected an 'element vertex N' line in the header")
+    if binary and path.stat().st_size < body_start + vertices * row_bytes:
+        raise ValueError(
+            f"{path}: the header declares {vertices} vertices of {row_bytes} bytes, but the "
+            f"file ends {body_start + vertices * row_bytes - path.stat().st_size} bytes short"
+        )
+    return vertices
 
 
 def _stored(path: Path, name: str, values: np.ndarray, n: int) -> np.ndarray:

@@ -47,6 +47,10 @@ _RESERVED_IDS = (CALIBRATION_DIR, TRUTH_DIR)
 # catches a pose with a missing or swapped component.
 QUATERNION_NORM_TOLERANCE = 1e-4
 
+# World points are stored as float32 (PLY): beyond 10 km from the origin their step exceeds
+# 1 mm, so a flange there is a unit mistake or a corrupt pose, not a robot cell.
+MAX_POSITION_MM = 1e7
+
 
 class SessionFormatError(FieldError):
     """A session (or a frame about to be written into one) breaks the format.
@@ -164,7 +168,9 @@ def pose_problem(pose: Sequence[float]) -> tuple[str, object] | None:
         return "7 values (x y z qx qy qz qw)", f"{len(values)} values"
     if not all(is_finite_real(v) for v in values):
         return "7 finite numbers", repr(values)
-    norm = math.sqrt(sum(float(q) ** 2 for q in values[3:]))
+    if not all(abs(v) <= MAX_POSITION_MM for v in values[:3]):
+        return f"a position within {MAX_POSITION_MM:g} mm of the origin", repr(values[:3])
+    norm = math.hypot(*(float(q) for q in values[3:]))  # no overflow, unlike a sum of squares
     if abs(norm - 1.0) > QUATERNION_NORM_TOLERANCE:
         return f"a unit quaternion (norm within {QUATERNION_NORM_TOLERANCE} of 1)", f"norm {norm!r}"
     return None

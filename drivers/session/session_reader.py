@@ -211,6 +211,8 @@ class SessionReader:
         """Keep every image path inside the session folder, symlinks resolved."""
         expected = "a relative posix path inside the session folder"
         posix = PurePosixPath(file)
+        if "\0" in file:
+            raise format_error(where, "file", f"{expected} (no NUL byte)", repr(file))
         if not file or "\\" in file or posix.is_absolute() or re.match(r"[A-Za-z]:", file):
             raise format_error(where, "file", expected, repr(file))
         if ".." in posix.parts:
