@@ -32,11 +32,13 @@ FILE_KINDS: tuple[type, ...] = (bool, int, float, str, Path, type(None))
 @dataclass(frozen=True)
 class Option:
     """A constructor argument a configuration file may set: its ``name``, the ``kinds`` of
-    value it takes (of :data:`FILE_KINDS`) and whether it must be given (no default)."""
+    value it takes (of :data:`FILE_KINDS`), whether it must be given (no default) and its
+    ``default`` (None when required)."""
 
     name: str
     kinds: frozenset[type]
     required: bool
+    default: Any = None
 
 
 class Backends(Mapping[str, str]):
@@ -103,7 +105,8 @@ class Backends(Mapping[str, str]):
                     if required:
                         raise TypeError(f"{cls.__name__}: {parameter.name} cannot come from a file")
                     continue
-                options[parameter.name] = Option(parameter.name, kinds, required)
+                default = None if required else parameter.default
+                options[parameter.name] = Option(parameter.name, kinds, required, default)
             if not any(p.kind is p.VAR_KEYWORD for p in parameters):
                 break
         return options

@@ -2,8 +2,10 @@
 
 For every step of a sweep the rig sets the lasers (all off for the ambient frame, else exactly
 one on), tells the cameras when the light changed so they drop stale frames, lets the light
-settle, grabs every camera back to back, retrieves the images and switches the laser off
-again before anything is written: a laser is on only while frames are being taken.
+settle, grabs every camera back to back, retrieves the images, asks the board whether the laser
+is still on (so that a frame is labelled a laser frame only when the board says it was lit),
+and switches the laser off again before anything is written: a laser is on only while frames
+are being taken.
 """
 
 from __future__ import annotations
@@ -12,7 +14,7 @@ import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 
-from stripescan.drivers.boards.laser_board import LaserBoard
+from stripescan.drivers.boards.laser_board import BoardError, LaserBoard
 from stripescan.drivers.cameras.camera import Camera, Frame
 from stripescan.drivers.pose_sources import Pose, PoseSource
 from stripescan.drivers.session.session_format import AMBIENT_LASER
@@ -85,10 +87,24 @@ class Sweeper:
             for camera in chosen:
                 camera.grab()
             frames = [camera.retrieve() for camera in chosen]
+            if laser != AMBIENT_LASER:
+                self._check_still_on(laser)
         finally:
             if laser != AMBIENT_LASER:
                 self.board.all_off()
         return [SweepFrame(frame, sweep, laser, self.poses.pose_at(frame.t_ns)) for frame in frames]
+
+    def _check_still_on(self, laser: int) -> None:
+        """The board's own state after the frames: ``laser`` still on, so on through their
+        exposures (a laser the board switched off stays off until commanded); BoardError
+        else, so that no frame taken in the dark is labelled a laser frame."""
+        state = self.board.status()
+        if not state.armed or state.mask != 1 << laser:
+            raise BoardError(
+                f"laser {laser} was not on when its frames had been taken (the board reports "
+                f"armed {state.armed}, mask {state.mask}, fault {state.fault}): the settle time "
+                "plus the exposure must stay within the board's max_on_ms"
+            )
 
     def sweep(
         self, sweep: int, done: frozenset[tuple[int, str, int]] = frozenset()

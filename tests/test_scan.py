@@ -18,10 +18,12 @@ import yaml
 
 from stripescan.calibration.rig_calibration import load_rig_calibration
 from stripescan.cli import main
+from stripescan.config.rig_config import load_rig_config
 from stripescan.drivers.boards.board_dialects import BOARD_DIALECTS
 from stripescan.drivers.emulator.board_emulator import BoardEmulator
 from stripescan.drivers.session import SessionReader
 from stripescan.utils.fault_points import KILL_AT
+from stripescan.utils.validation import FieldError
 from tests.conftest import ROOT, SESSIONS
 
 FIXTURE = SESSIONS / "fig10"
@@ -341,3 +343,29 @@ def test_a_second_stop_during_shutdown_does_not_break_it_off(tmp_path, sig, gap_
         off = emulator.events()[-1]
     assert off.mask == 0 and off.reason == "command"
     assert assert_same_frames(out, 4).status == "aborted"
+
+
+def test_a_laser_the_board_switched_off_labels_no_frame(tmp_path, capsys):
+    """A settle of 99 ms against a maximum on-time of 100 ms: the board switches laser 0 off
+    before its frames are retrieved; the scan stops as a board fault and writes no frame as a
+    laser frame."""
+    out = tmp_path / "s"
+    rig = rig_file(tmp_path, board={"max_on_ms": 100}, settle_ms=99)
+    with BoardEmulator() as emulator:
+        status = main(["scan", "--rig", str(rig), "--board", emulator.device, "--out", str(out),
+                       "--sweeps", "1", "--quiet"])  # fmt: skip
+        assert "max-on" in [event.reason for event in emulator.events()]
+    assert status == 1
+    assert "laser 0 was not on when its frames had been taken" in capsys.readouterr().err
+    assert [frame.laser for frame in SessionReader(out)] == [-1, -1]
+
+
+def test_a_settle_as_long_as_the_maximum_on_time_is_refused(tmp_path):
+    rig = rig_file(tmp_path, board={"max_on_ms": 300}, settle_ms=300)
+    with pytest.raises(
+        FieldError, match="'sweep.settle_ms': expected less than the board's max_on_ms"
+    ):
+        load_rig_config(rig)
+    # The dialect's default maximum on-time (2000 ms) counts when the rig file sets none.
+    with pytest.raises(FieldError, match="max_on_ms \\(2000 ms\\)"):
+        load_rig_config(rig_file(tmp_path, settle_ms=2500))

@@ -92,6 +92,11 @@ class StripescanBoard(SerialLaserBoard):
 
     def _apply(self, reply: sp.StateReply, what: str, expected_mask: int) -> int:
         self._armed, self._mask = reply.armed, reply.mask
+        if expected_mask and not reply.armed:
+            raise BoardError(
+                f"{self.port}: {what}: acknowledged, but the board is not armed "
+                f"(it disarms itself on a watchdog or max-on fault)"
+            )
         if reply.mask != expected_mask:
             raise BoardError(
                 f"{self.port}: {what}: acknowledged, but the board reports mask {reply.mask}, "

@@ -230,10 +230,12 @@ class BoardEmulator:
         try:
             while self._quit_reason is None:
                 readable, _, _ = select.select([self._master, self._wake_r], [], [], _POLL_S)
-                if self._master in readable:
-                    self._receive(os.read(self._master, _READ_BYTES))
+                # Time acts first, as a firmware's timer does: a command that arrives after a
+                # laser's maximum on-time is answered with that laser already off.
                 with self._lock:
                     self._firmware.tick(time.monotonic())
+                if self._master in readable:
+                    self._receive(os.read(self._master, _READ_BYTES))
         finally:
             with self._lock:
                 self._firmware.power_down(self._quit_reason or "stop", time.monotonic())

@@ -176,6 +176,14 @@ def load_rig_config(path: str | Path) -> RigConfig:
     count = sweep.integer("count") if sweep.has("count") else None
     if count is not None and count < 1:
         sweep.fail("count", "a whole number of sweeps >= 1", count)
+    board = _read_board(top.child("board"), folder)
+    settle_ms = sweep.number("settle_ms", default=30.0, low=0.0)
+    # The board switches a laser off after its maximum on-time: a settle that long would take
+    # every laser frame in the dark.
+    max_on = BOARD_DIALECTS.options(board.dialect).get("max_on_ms")
+    max_on_ms = board.options.get("max_on_ms", None if max_on is None else max_on.default)
+    if max_on_ms is not None and settle_ms >= max_on_ms:
+        sweep.fail("settle_ms", f"less than the board's max_on_ms ({max_on_ms} ms)", settle_ms)
     return RigConfig(
         path=path,
         name=top.text("name"),
@@ -183,9 +191,9 @@ def load_rig_config(path: str | Path) -> RigConfig:
         calibration=calibration,
         lasers=lasers,
         cameras=cameras,
-        board=_read_board(top.child("board"), folder),
+        board=board,
         poses=_read_poses(top.child("poses"), folder),
-        settle_s=sweep.number("settle_ms", default=30.0, low=0.0) / 1000.0,
+        settle_s=settle_ms / 1000.0,
         interval_s=sweep.number("interval_ms", default=0.0, low=0.0) / 1000.0,
         sweeps=count,
     )
