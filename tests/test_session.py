@@ -751,3 +751,18 @@ def test_numpy_scalars_are_recorded_as_plain_numbers(tmp_path: Path) -> None:
     assert type(record.sweep) is int and type(record.t_ns) is int
     assert record.exposure_us == float(np.float32(0.1))
     assert SessionReader(tmp_path / "s").frames == (record,)
+
+
+@pytest.mark.parametrize("name", ["frames.csv", "calibration/rig.yaml", "calibration", "cam0"])
+def test_a_session_file_or_folder_linked_out_of_it_is_refused(tmp_path: Path, name: str) -> None:
+    """A planted link would let a resume write, or a replay read, outside the session."""
+    session = tmp_path / "s"
+    record_session(session, sweeps=1)
+    (session / "calibration" / "rig.yaml").write_text("name: r\n")
+    outside = tmp_path / "elsewhere"
+    os.replace(session / name, outside)
+    (session / name).symlink_to(outside, target_is_directory=outside.is_dir())
+    with pytest.raises(SessionFormatError) as error:
+        SessionReader(session)
+    assert f"{session / name}: file: expected a file inside the session folder" in str(error.value)
+    assert f"a link to {outside}" in str(error.value)

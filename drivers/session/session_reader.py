@@ -66,6 +66,7 @@ class SessionReader:
         self.calibration_dir = self.path / CALIBRATION_DIR
         self.truth_dir = self.path / TRUTH_DIR
         warnings: list[str] = []
+        self._check_no_link_out()
 
         self.info = _load_info(self.path / SESSION_YAML)
         self.status: str = self.info["status"]
@@ -220,6 +221,26 @@ class SessionReader:
         resolved = (self.path / file).resolve()
         if not resolved.is_relative_to(self._root):
             raise format_error(where, "file", expected, f"{file!r}, which resolves to {resolved}")
+
+    def _check_no_link_out(self) -> None:
+        """Refuse a session whose own files or folders (session.yaml, frames.csv, the camera
+        folders, the calibration folder and every file in it) are links leading out of it: a
+        resumed recording writes there, and a replay reads the calibration from there. The
+        frames' images are checked row by row (``_check_path``)."""
+        if not self.path.is_dir():
+            return  # _load_info says what is missing
+        entries = [entry for entry in self.path.iterdir() if entry.name != TRUTH_DIR]
+        if self.calibration_dir.is_dir():
+            entries += list(self.calibration_dir.iterdir())
+        for entry in entries:
+            resolved = entry.resolve()
+            if not resolved.is_relative_to(self._root):
+                raise format_error(
+                    entry,
+                    "file",
+                    "a file inside the session folder",
+                    f"a link to {resolved}, outside it",
+                )
 
     def _stale_temporaries(self) -> list[str]:
         folders = [self.path] + [self.path / camera.id for camera in self.cameras]

@@ -22,6 +22,7 @@ import shutil
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from types import TracebackType
+from typing import TextIO
 
 import cv2
 import numpy as np
@@ -49,6 +50,8 @@ from stripescan.utils.atomic_files import sync_folder, write_bytes_atomic
 from stripescan.utils.fault_points import reached
 from stripescan.utils.staged_folders import remove_stale, staging_folder
 from stripescan.utils.validation import is_int, is_positive_finite
+
+_NOFOLLOW = getattr(os, "O_NOFOLLOW", 0)
 
 # Sensor noise makes deflate's string matching useless: Huffman-only coding is smaller on these
 # images (85 KB against 98 KB for a noisy 640x480 stripe frame) and 30x faster (9 ms, not 270).
@@ -112,7 +115,7 @@ class SessionWriter:
         session_text = _dump_yaml(self._info, self.path / SESSION_YAML)
         self.calibration_dir = self.path / CALIBRATION_DIR
         self._create(session_text, calibration)
-        self._csv = open(self.path / FRAMES_CSV, "a", encoding="utf-8", newline="")
+        self._csv = _open_rows(self.path / FRAMES_CSV)
 
     def _create(self, session_text: str, calibration: Callable[[Path], object] | None) -> None:
         """Build the session's first files in a staging folder beside it and rename that into
@@ -172,7 +175,7 @@ class SessionWriter:
         writer._info["resumed"] = [*writer._info.get("resumed", []), stamp]
         writer._start_counting(reader.frames)
         _truncate_after_rows(reader.path / FRAMES_CSV, len(reader.frames))
-        writer._csv = open(reader.path / FRAMES_CSV, "a", encoding="utf-8", newline="")
+        writer._csv = _open_rows(reader.path / FRAMES_CSV)
         writer.calibration_dir = reader.path / CALIBRATION_DIR
         text = _dump_yaml(writer._info, writer.path / SESSION_YAML)
         write_bytes_atomic(writer.path / SESSION_YAML, text.encode("utf-8"))
@@ -412,6 +415,15 @@ def _truncate_after_rows(csv_path: Path, rows: int) -> None:
     for _ in range(rows + 1):
         end = data.index(b"\n", end) + 1
     if end < len(data):
-        with open(csv_path, "r+b") as handle:
-            handle.truncate(end)
-            os.fsync(handle.fileno())
+        fd = os.open(csv_path, os.O_WRONLY | _NOFOLLOW)
+        try:
+            os.ftruncate(fd, end)
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+
+
+def _open_rows(csv_path: Path) -> TextIO:
+    """frames.csv opened to append rows, never through a link planted in its place."""
+    fd = os.open(csv_path, os.O_WRONLY | os.O_APPEND | _NOFOLLOW)
+    return os.fdopen(fd, "a", encoding="utf-8", newline="")
