@@ -4,6 +4,7 @@ session format — re-recording the bundled session, and the lasers off on every
 from __future__ import annotations
 
 import os
+import resource
 import shutil
 import signal
 import subprocess
@@ -369,3 +370,40 @@ def test_a_settle_as_long_as_the_maximum_on_time_is_refused(tmp_path):
     # The dialect's default maximum on-time (2000 ms) counts when the rig file sets none.
     with pytest.raises(FieldError, match="max_on_ms \\(2000 ms\\)"):
         load_rig_config(rig_file(tmp_path, settle_ms=2500))
+
+
+def _file_size_limit(limit_bytes: int):
+    """A preexec_fn: files of at most ``limit_bytes`` (writes beyond fail with EFBIG, as on a
+    disk without room), with SIGINT at its default."""
+
+    def limit() -> None:
+        _default_sigint()
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # EFBIG instead of death
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit_bytes, limit_bytes))
+
+    return limit
+
+
+def test_a_disk_that_cannot_take_a_frame_aborts_the_session_for_a_resume(tmp_path):
+    """No frame image fits under a 40 kB file-size limit (a real OS limit, not a mock): the
+    scan stops as a device fault, with one clear message, the lasers off and the session
+    aborted; a resume once there is room completes it."""
+    out = tmp_path / "s"
+    rig = rig_file(tmp_path)
+    with BoardEmulator() as emulator:
+        command = [sys.executable, "-m", "stripescan.cli", "scan", "--rig", str(rig),
+                   "--board", emulator.device, "--out", str(out), "--quiet"]  # fmt: skip
+        full = subprocess.run(
+            command, capture_output=True, text=True, cwd=ROOT,
+            preexec_fn=_file_size_limit(40_000),
+        )  # fmt: skip
+        assert full.returncode == 1, full.stderr
+        assert "Traceback" not in full.stderr
+        assert "the session cannot be written" in full.stderr and "File too large" in full.stderr
+        assert f"{out} keeps 0 frames (complete it with --resume)" in full.stderr
+        assert emulator.mask == 0
+        assert SessionReader(out).status == "aborted"
+        resumed = start_scan(rig, emulator.device, out, "--resume")
+        _, err = resumed.communicate(timeout=60)
+        assert resumed.returncode == 0, err
+    assert assert_same_frames(out, 184).complete

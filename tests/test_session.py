@@ -29,6 +29,7 @@ from stripescan.drivers.session import (
     SessionWriter,
 )
 from stripescan.drivers.session.session_format import MAX_POSITION_MM
+from stripescan.utils.fault_points import KILL_AT
 from tests.conftest import ROOT
 
 CAMERAS = (CameraSpec("cam0", 8, 6), CameraSpec("cam1", 8, 6, "YUYV", 2500.0))
@@ -766,3 +767,20 @@ def test_a_session_file_or_folder_linked_out_of_it_is_refused(tmp_path: Path, na
         SessionReader(session)
     assert f"{session / name}: file: expected a file inside the session folder" in str(error.value)
     assert f"a link to {outside}" in str(error.value)
+
+
+def test_an_interrupt_right_after_a_row_is_appended_is_counted(tmp_path: Path, monkeypatch) -> None:
+    """Ctrl-C between the row's append and its count: the aborted session's counts still
+    agree with frames.csv."""
+    session = tmp_path / "s"
+    with SessionWriter(session, rig_name="r", cameras=CAMERAS, lasers=LASERS) as writer:
+        writer.write_frame(image_for(0), **GOOD_FRAME)
+        monkeypatch.setenv(KILL_AT, "row-appended:SIGINT")
+        with pytest.raises(KeyboardInterrupt):
+            writer.write_frame(image_for(1), **{**GOOD_FRAME, "laser": 0})
+        monkeypatch.delenv(KILL_AT)
+        writer.close("aborted")
+    reader = SessionReader(session)
+    assert len(reader) == 2 and reader.info["counts"]["frames"] == 2
+    assert reader.info["counts"]["per_camera"] == {"cam0": 2, "cam1": 0}
+    assert not any("counts" in warning for warning in reader.warnings)

@@ -247,10 +247,12 @@ class SessionWriter:
         if not ok:
             raise OSError(f"{self.path / file}: OpenCV could not encode the image as PNG")
         write_bytes_atomic(self.path / file, png.tobytes())
+        # Should a signal land between the append and the count, close() finds the row.
+        self._pending = record
         self._append_line(_csv_row(record))
-        self._seq += 1
-        self._per_camera[camera] += 1
-        self._taken.add((record.sweep, camera, record.laser))
+        reached("row-appended")
+        self._count(record)
+        self._pending = None
         return record
 
     def close(self, status: str = "complete") -> None:
@@ -263,6 +265,8 @@ class SessionWriter:
             return
         self._closed = True
         self._csv.close()  # every row was already flushed and fsync'd as it was written
+        if self._pending is not None and self._landed(self._pending):
+            self._count(self._pending)
         self._info["status"] = status
         self._set_counts()
         text = _dump_yaml(self._info, self.path / SESSION_YAML)
@@ -277,7 +281,16 @@ class SessionWriter:
         exc: BaseException | None,
         traceback: TracebackType | None,
     ) -> None:
-        self.close("complete" if exc_type is None else "aborted")
+        if exc_type is None:
+            self.close("complete")
+            return
+        try:
+            self.close("aborted")
+        except OSError:
+            # The disk that failed the frame may fail the status too: the session then stays
+            # "recording", which readers take as cut off and --resume continues, and the
+            # error that stopped the recording is the one to report.
+            pass
 
     def _check_frame(
         self,
@@ -328,20 +341,35 @@ class SessionWriter:
 
     def _start_counting(self, frames: Sequence[FrameRecord]) -> None:
         """Set the running counts from the frames already in the session (none when new)."""
-        self._seq = frames[-1].seq + 1 if frames else 0
-        self._per_camera = dict.fromkeys(self._cameras, 0)
-        for frame in frames:
-            self._per_camera[frame.camera] += 1
+        self._seq = 0
         # (sweep, camera, laser) already written: the format allows one frame for each.
-        self._taken: set[tuple[int, str, int]] = {(f.sweep, f.camera, f.laser) for f in frames}
+        self._taken: set[tuple[int, str, int]] = set()
+        for frame in frames:
+            self._count(frame)
+        self._pending: FrameRecord | None = None
         self._closed = False
         self._set_counts()
 
+    def _count(self, record: FrameRecord) -> None:
+        """Count a written row; counting one twice changes nothing."""
+        self._seq = max(self._seq, record.seq + 1)
+        self._taken.add((record.sweep, record.camera, record.laser))
+
+    def _landed(self, record: FrameRecord) -> bool:
+        """Whether ``record``'s row is frames.csv's last line."""
+        row = (_csv_row(record) + "\n").encode("utf-8")
+        with open(self.path / FRAMES_CSV, "rb") as handle:
+            handle.seek(max(0, handle.seek(0, os.SEEK_END) - len(row)))
+            return handle.read() == row
+
     def _set_counts(self) -> None:
+        per_camera = dict.fromkeys(self._cameras, 0)
+        for _, camera, _ in self._taken:
+            per_camera[camera] += 1
         self._info["counts"] = {
             "frames": self._seq,
             "sweeps": len({sweep for sweep, _, _ in self._taken}),
-            "per_camera": dict(self._per_camera),
+            "per_camera": per_camera,
         }
 
 

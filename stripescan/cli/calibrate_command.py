@@ -76,7 +76,7 @@ def run(args: argparse.Namespace) -> int:
     from stripescan.calibration.rig_calibration import load_rig_calibration
     from stripescan.calibration.targets import load_board
     from stripescan.cli.progress import ProgressBar
-    from stripescan.cli.stop_signals import report_stop, stop_signals
+    from stripescan.cli.capture_stops import report_stop, stop_signals
     from stripescan.drivers.session import SessionReader
     from stripescan.workflows.calibration_gates import GateLimits, gates_text, load_gate_limits
     from stripescan.workflows.calibration_output import file_run, rig_files, run_outcome

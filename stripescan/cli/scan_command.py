@@ -35,7 +35,7 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from stripescan.cli.progress import ProgressBar
-    from stripescan.cli.stop_signals import report_stop, stop_signals
+    from stripescan.cli.capture_stops import STORAGE_FAULTS, report_stop, stop_signals
     from stripescan.config.rig_config import load_rig_config
     from stripescan.drivers.boards.laser_board import BoardError
     from stripescan.drivers.cameras.camera import CameraError
@@ -60,6 +60,10 @@ def run(args: argparse.Namespace) -> int:
             return report_stop("scan", "terminated", args.out, 143)
         except (BoardError, CameraError) as exc:
             return report_stop("scan", str(exc), args.out, 1)
+        except OSError as exc:
+            if exc.errno not in STORAGE_FAULTS:
+                raise
+            return report_stop("scan", f"the session cannot be written: {exc}", args.out, 1)
     verb = "resumed" if summary.resumed else "recorded"
     print(
         f"{summary.path}: {verb} {summary.frames_written} frames in {summary.seconds:.1f} s; "

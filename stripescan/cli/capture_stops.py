@@ -1,4 +1,6 @@
-"""The signals that stop a capture, turned into exceptions that unwind through every cleanup:
+"""How a capture (``scan``, ``calibrate --capture``) stops, and what it says then.
+
+The signals that stop it are turned into exceptions that unwind through every cleanup:
 Ctrl-C (SIGINT) into KeyboardInterrupt, SIGTERM and SIGHUP (a closed terminal) into
 :class:`~stripescan.workflows.scanning.Terminated`.
 
@@ -10,6 +12,7 @@ the board's own timeouts.
 
 from __future__ import annotations
 
+import errno
 import signal
 import sys
 from collections.abc import Iterator
@@ -17,6 +20,10 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from stripescan.workflows.scanning import Terminated
+
+#: The errors of a disk that cannot take the session (full, over quota, a file too large,
+#: read-only, failing): a fault like a device's, not bad input.
+STORAGE_FAULTS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EROFS, errno.EIO})
 
 _STOPS = tuple(
     s for s in (signal.SIGINT, signal.SIGTERM, getattr(signal, "SIGHUP", None)) if s is not None
