@@ -151,7 +151,7 @@ def test_an_exception_mid_sweep_leaves_lasers_off_and_frames_intact(tmp_path, ca
         assert emulator.mask == 0 and command_masks(emulator)[-2:] == [2, 0]
     assert status == 1
     err = capsys.readouterr().err
-    assert "the lasers are off" in err and f"{out} keeps 20 frames" in err
+    assert "the board acknowledged the lasers off" in err and f"{out} keeps 20 frames" in err
     session = assert_same_frames(out, 20)
     assert session.status == "aborted"
 
@@ -172,7 +172,7 @@ def test_ctrl_c_sigterm_and_sighup_switch_the_laser_off_and_abort(tmp_path, sig,
     assert off.mask == 0 and off.reason == "command", "the host, not the watchdog, switched off"
     session = assert_same_frames(out, 4)
     assert session.status == "aborted"
-    assert "the lasers are off" in err
+    assert "the board acknowledged the lasers off" in err
 
 
 def test_sigkill_with_a_laser_on_is_caught_by_the_watchdog_and_the_scan_resumes(tmp_path):
@@ -218,6 +218,8 @@ def test_the_line_hanging_up_mid_sweep_is_a_clear_error_and_the_session_is_kept(
     assert status == 1
     err = capsys.readouterr().err
     assert emulator.device in err and f"{out} keeps 4 frames" in err
+    # The line is gone: the host cannot know the lasers are off, and says so.
+    assert "the board did not acknowledge the lasers off: its watchdog" in err
     assert assert_same_frames(out, 4).status == "aborted"
 
 
@@ -268,6 +270,7 @@ def test_a_rig_that_cannot_start_leaves_nothing_behind(tmp_path, capsys):
     assert status == 1
     err = capsys.readouterr().err
     assert "no-such-tty" in err and "no session was recorded" in err
+    assert "no laser was switched on" in err
     assert not out.exists()
 
 

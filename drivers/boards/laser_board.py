@@ -66,6 +66,9 @@ class LaserBoard(ABC):
     """
 
     lasers: tuple[int, ...]
+    #: Whether the board acknowledged every laser off when it was last closed: None before
+    #: that, False when it could not (a lost line, no reply: its watchdog acts then).
+    off_acknowledged: bool | None = None
 
     @abstractmethod
     def open(self) -> None:

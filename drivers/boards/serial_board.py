@@ -188,9 +188,11 @@ class SerialLaserBoard(LaserBoard):
             return
         self._stop_heartbeat()
         with self._lock:
+            self.off_acknowledged = False
             if self._lost is None:
                 try:
                     self._shutdown()
+                    self.off_acknowledged = True
                 except BoardError:
                     pass  # best effort, as documented: close() must not raise
             self._close_port()

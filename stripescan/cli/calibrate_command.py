@@ -75,8 +75,8 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from stripescan.calibration.rig_calibration import load_rig_calibration
     from stripescan.calibration.targets import load_board
-    from stripescan.cli.progress import ProgressBar
     from stripescan.cli.capture_stops import report_stop, stop_signals
+    from stripescan.cli.progress import ProgressBar
     from stripescan.drivers.session import SessionReader
     from stripescan.workflows.calibration_gates import GateLimits, gates_text, load_gate_limits
     from stripescan.workflows.calibration_output import file_run, rig_files, run_outcome
@@ -86,7 +86,7 @@ def run(args: argparse.Namespace) -> int:
         capture_session,
         rig_in_force_path,
     )
-    from stripescan.workflows.scanning import Terminated
+    from stripescan.workflows.scanning import BoardShutdown, Terminated
 
     if args.print_gates:
         print(gates_text(), end="")
@@ -99,6 +99,7 @@ def run(args: argparse.Namespace) -> int:
     if args.images is not None:
         return _calibrate_folder(args, board, limits)
     if args.capture is not None:
+        shutdown = BoardShutdown()
         with stop_signals():
             try:
                 summary = capture_session(
@@ -107,11 +108,12 @@ def run(args: argparse.Namespace) -> int:
                     sweeps=args.sweeps,
                     board_port=args.laser_port,
                     progress=ProgressBar("capture", quiet=args.quiet),
+                    shutdown=shutdown,
                 )
             except KeyboardInterrupt:
-                return report_stop("calibrate", "interrupted", args.out / "capture", 130)
+                return report_stop("calibrate", "interrupted", args.out / "capture", 130, shutdown)
             except Terminated:
-                return report_stop("calibrate", "terminated", args.out / "capture", 143)
+                return report_stop("calibrate", "terminated", args.out / "capture", 143, shutdown)
         print(
             f"captured {summary.frames_written} frames in {summary.sweeps} sweeps into "
             f"{summary.path}"

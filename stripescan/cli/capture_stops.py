@@ -19,7 +19,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-from stripescan.workflows.scanning import Terminated
+from stripescan.workflows.scanning import BoardShutdown, Terminated
 
 #: The errors of a disk that cannot take the session (full, over quota, a file too large,
 #: read-only, failing): a fault like a device's, not bad input.
@@ -55,14 +55,20 @@ def stop_signals() -> Iterator[None]:
                 signal.signal(number, handler)
 
 
-def report_stop(command: str, reason: str, out: Path, status: int) -> int:
-    """Say why ``command``'s capture stopped and what of the session is kept; return the exit
-    status."""
+def report_stop(command: str, reason: str, out: Path, status: int, shutdown: BoardShutdown) -> int:
+    """Say why ``command``'s capture stopped, what is known of the lasers (``shutdown``) and
+    what of the session is kept; return the exit status."""
     from stripescan.drivers.session import SessionFormatError, SessionReader
 
     try:
         kept = f"{out} keeps {len(SessionReader(out))} frames (complete it with --resume)"
     except (SessionFormatError, OSError):
         kept = "no session was recorded"
-    print(f"stripescan {command}: {reason}; the lasers are off; {kept}", file=sys.stderr)
+    lasers = {
+        True: "the board acknowledged the lasers off",
+        False: "the board did not acknowledge the lasers off: its watchdog switches them "
+        "off, but check them (a stock Horus board has none)",
+        None: "no laser was switched on",
+    }[shutdown.off_acknowledged]
+    print(f"stripescan {command}: {reason}; {lasers}; {kept}", file=sys.stderr)
     return status

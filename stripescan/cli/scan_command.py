@@ -34,16 +34,17 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from stripescan.cli.progress import ProgressBar
     from stripescan.cli.capture_stops import STORAGE_FAULTS, report_stop, stop_signals
+    from stripescan.cli.progress import ProgressBar
     from stripescan.config.rig_config import load_rig_config
     from stripescan.drivers.boards.laser_board import BoardError
     from stripescan.drivers.cameras.camera import CameraError
-    from stripescan.workflows.scanning import Terminated, scan
+    from stripescan.workflows.scanning import BoardShutdown, Terminated, scan
 
     config = load_rig_config(args.rig)
     # A closed terminal (SIGHUP) switches the lasers off as SIGTERM does, not kill outright;
     # the handlers stay while the stop is reported, so a second signal cannot break that off.
+    shutdown = BoardShutdown()
     with stop_signals():
         try:
             summary = scan(
@@ -53,17 +54,20 @@ def run(args: argparse.Namespace) -> int:
                 resume=args.resume,
                 board_port=args.board,
                 progress=ProgressBar("sweeps", quiet=args.quiet),
+                shutdown=shutdown,
             )
         except KeyboardInterrupt:
-            return report_stop("scan", "interrupted", args.out, 130)
+            return report_stop("scan", "interrupted", args.out, 130, shutdown)
         except Terminated:
-            return report_stop("scan", "terminated", args.out, 143)
+            return report_stop("scan", "terminated", args.out, 143, shutdown)
         except (BoardError, CameraError) as exc:
-            return report_stop("scan", str(exc), args.out, 1)
+            return report_stop("scan", str(exc), args.out, 1, shutdown)
         except OSError as exc:
             if exc.errno not in STORAGE_FAULTS:
                 raise
-            return report_stop("scan", f"the session cannot be written: {exc}", args.out, 1)
+            return report_stop(
+                "scan", f"the session cannot be written: {exc}", args.out, 1, shutdown
+            )
     verb = "resumed" if summary.resumed else "recorded"
     print(
         f"{summary.path}: {verb} {summary.frames_written} frames in {summary.seconds:.1f} s; "

@@ -42,7 +42,7 @@ from stripescan.workflows.calibration_images import (
     pairs_from_session,
     session_views,
 )
-from stripescan.workflows.scanning import ScanSummary, scan
+from stripescan.workflows.scanning import BoardShutdown, ScanSummary, scan
 
 REGION_MARGIN_PX = 20.0  # a proposed region reaches this far past where its laser can be seen
 
@@ -412,14 +412,16 @@ def capture_session(
     sweeps: int | None = None,
     board_port: str | None = None,
     progress: Callable[[int, int], None] | None = None,
+    shutdown: BoardShutdown | None = None,
 ) -> ScanSummary:
     """Record a calibration session through the devices of the rig file ``rig_file`` into
     ``rig_dir``/capture: ``sweeps`` board poses (default the rig file's), the board on
-    ``board_port`` (default the rig file's)."""
+    ``board_port`` (default the rig file's); ``shutdown`` as :func:`scan` takes it."""
     return scan(
         load_rig_config(rig_file),
         Path(rig_dir) / "capture",
         sweeps=sweeps,
         board_port=board_port,
         progress=progress,
+        shutdown=shutdown,
     )

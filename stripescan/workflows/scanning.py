@@ -35,6 +35,15 @@ class Terminated(BaseException):
     error that a broad ``except Exception`` may swallow."""
 
 
+@dataclass
+class BoardShutdown:
+    """What the laser board said when a scan let it go, filled in however the scan ends:
+    ``off_acknowledged`` as :attr:`LaserBoard.off_acknowledged` (None: the board was never
+    opened, so no laser was switched on)."""
+
+    off_acknowledged: bool | None = None
+
+
 @dataclass(frozen=True)
 class ScanSummary:
     """What one run of :func:`scan` did."""
@@ -55,11 +64,13 @@ def scan(
     resume: bool = False,
     board_port: str | None = None,
     progress: Callable[[int, int], None] | None = None,
+    shutdown: BoardShutdown | None = None,
 ) -> ScanSummary:
     """Record ``sweeps`` sweeps (default: the rig file's count, or all of a playback recording)
     into a new session at ``out``, or with ``resume`` complete a session that was cut off.
 
-    ``board_port`` overrides the rig file's board port (a device path or pyserial URL).
+    ``board_port`` overrides the rig file's board port (a device path or pyserial URL);
+    ``shutdown``, when given, learns whether the board acknowledged the lasers off at the end.
     """
     out = Path(out)
     cameras = [camera.camera() for camera in config.cameras]
@@ -78,7 +89,10 @@ def scan(
             _configure(camera, wanted)
             for camera, wanted in zip(cameras, config.cameras, strict=True)
         ]
-        board = stack.enter_context(config.board.board(port, config.lasers))
+        board = config.board.board(port, config.lasers)
+        if shutdown is not None:  # called once the board is closed, however the scan ends
+            stack.callback(lambda: setattr(shutdown, "off_acknowledged", board.off_acknowledged))
+        stack.enter_context(board)
         poses = config.poses.open()
         board.arm()
         if resume:
