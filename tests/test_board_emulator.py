@@ -288,6 +288,23 @@ def test_event_log_reader_skips_a_torn_row_and_refuses_other_files(tmp_path: Pat
         read_event_log(other)
 
 
+def test_a_second_run_appends_to_the_event_log(tmp_path: Path) -> None:
+    """As emulate-board --log says: a log already there is appended to (its torn last row
+    dropped), and a file that is no event log is refused and left as it was."""
+    log = tmp_path / "lasers.csv"
+    log.write_text("t_s,mask,reason\n1.000000,0,start\n2.000000,1,comm")
+    with BoardEmulator(log_path=log):
+        pass
+    events = read_event_log(log)
+    assert events[0] == LaserEvent(1.0, 0, "start") and len(events) == 3
+    assert [event.reason for event in events[1:]] == ["start", "stop"]
+    other = tmp_path / "other.csv"
+    other.write_text("seq,sweep\n1,2\n")
+    with pytest.raises(ValueError, match="not an event log"):
+        BoardEmulator(log_path=other).start()
+    assert other.read_text() == "seq,sweep\n1,2\n"
+
+
 # --- horus dialect ---
 
 

@@ -41,6 +41,15 @@ def test_bundled_rig_files_load():
         (set_field("lasers", [0, 3]), "field 'lasers': expected laser ids calibrated"),
         (set_field("board.dialect", "grbl"), "field 'board.dialect': expected one of"),
         (set_field("board.retries", "three"), "field 'board.retries'"),
+        (
+            set_field("board.watchdog_ms", 5),
+            "field 'board.watchdog_ms': expected an integer in 20..60000 ms, got 5",
+        ),
+        (set_field("board.retries", -1), "field 'board.retries': expected a non-negative"),
+        (
+            set_field("board.heartbeat_s", 5.0),
+            "field 'board.heartbeat_s': expected a positive number of seconds shorter",
+        ),
         (set_field("poses.source", "gps"), "field 'poses.source': expected one of"),
         (set_field("poses.file", "p.csv"), "field 'poses.file': expected a key of a session"),
         (set_field("sweep.count", 0), "field 'sweep.count': expected a whole number"),

@@ -31,7 +31,7 @@ from stripescan.drivers.boards.laser_board import (
     BoardTimeout,
     LaserBoard,
 )
-from stripescan.utils.validation import check_int_range, is_int, is_positive_finite
+from stripescan.utils.validation import FieldError, check_int_range, is_int, is_positive_finite
 
 try:
     import termios
@@ -75,19 +75,20 @@ class SerialLaserBoard(LaserBoard):
             raise ValueError(f"port must be a device path or pyserial URL, got {port!r}")
         self.lasers = _check_lasers(lasers)
         if not is_int(baudrate) or baudrate <= 0:
-            raise ValueError(f"baudrate must be a positive integer, got {baudrate!r}")
+            raise FieldError("baudrate", "a positive integer", baudrate)
         if not is_positive_finite(timeout_s):
-            raise ValueError(f"timeout_s must be a positive number of seconds, got {timeout_s!r}")
+            raise FieldError("timeout_s", "a positive number of seconds", timeout_s)
         if not is_int(retries) or retries < 0:
-            raise ValueError(f"retries must be a non-negative integer, got {retries!r}")
+            raise FieldError("retries", "a non-negative integer", retries)
         check_int_range("watchdog_ms", watchdog_ms, *WATCHDOG_MS_RANGE, unit="ms")
         check_int_range("max_on_ms", max_on_ms, *MAX_ON_MS_RANGE, unit="ms")
         if heartbeat_s is None:
             heartbeat_s = watchdog_ms / 4000
         elif not is_positive_finite(heartbeat_s) or heartbeat_s >= watchdog_ms / 1000:
-            raise ValueError(
-                f"heartbeat_s must be positive and shorter than the watchdog period "
-                f"({watchdog_ms} ms), got {heartbeat_s!r}"
+            raise FieldError(
+                "heartbeat_s",
+                f"a positive number of seconds shorter than the watchdog period ({watchdog_ms} ms)",
+                heartbeat_s,
             )
         self.port = port
         self.firmware: str | None = None  # what the board said it is, once open

@@ -25,6 +25,7 @@ import time
 import tty
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TextIO
 
 from stripescan.drivers.backends import Backends
 from stripescan.drivers.emulator.board_firmware import BoardFirmware
@@ -53,6 +54,22 @@ class LaserEvent:
     t_s: float
     mask: int
     reason: str  # "start", "command", "reset", "watchdog", "max-on", "hangup", "stop"
+
+
+def _open_event_log(path: Path) -> TextIO:
+    """``path`` opened to append events: a new log gets its header; an existing one must be an
+    event log (ValueError else, and it is left as it was), and loses a torn last row."""
+    if path.is_file() and path.stat().st_size > 0:
+        read_event_log(path)  # refuses a file that is no event log
+        data = path.read_bytes()
+        whole = data.rfind(b"\n") + 1
+        log = open(path, "r+", encoding="ascii")
+        log.truncate(whole)
+        log.seek(whole)
+        return log
+    log = open(path, "a", encoding="ascii")
+    log.write(EVENT_LOG_HEADER + "\n")
+    return log
 
 
 def read_event_log(path: str | os.PathLike[str]) -> list[LaserEvent]:
@@ -123,8 +140,7 @@ class BoardEmulator:
         if self._thread is not None:
             raise RuntimeError("the emulator was already started")
         if self._log_path is not None:
-            self._log = open(self._log_path, "w", encoding="ascii")  # closed by stop()
-            self._log.write(EVENT_LOG_HEADER + "\n")
+            self._log = _open_event_log(self._log_path)  # closed by stop()
         self._master, self._slave = os.openpty()
         tty.setraw(self._slave)  # no echo, no CR/LF translation: bytes pass as sent
         os.set_blocking(self._master, False)

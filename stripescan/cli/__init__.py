@@ -9,6 +9,7 @@ modelling commands need, alone takes a second to import).
 from __future__ import annotations
 
 import argparse
+import errno
 import sys
 from collections.abc import Sequence
 
@@ -42,6 +43,10 @@ COMMANDS = (
 )
 """The subcommands, in the order ``--help`` lists them."""
 
+#: The errors of a disk that cannot take what a command writes (full, over quota, a file too
+#: large, read-only, failing): a fault like a device's (exit 1), not bad input (exit 2).
+STORAGE_FAULTS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EROFS, errno.EIO})
+
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
@@ -57,10 +62,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the command line; returns the exit status (2 for bad input)."""
+    """Run the command line; returns the exit status (2 for bad input, such as a file that is
+    a folder or a folder that is a file; 1 for a disk that cannot take the output)."""
     args = build_parser().parse_args(argv)
     try:
         return args.run(args)
-    except (ValueError, FileNotFoundError, FileExistsError) as exc:
+    except (ValueError, OSError) as exc:
         print(f"stripescan {args.command}: {exc}", file=sys.stderr)
-        return 2
+        return 1 if isinstance(exc, OSError) and exc.errno in STORAGE_FAULTS else 2

@@ -12,7 +12,6 @@ the board's own timeouts.
 
 from __future__ import annotations
 
-import errno
 import signal
 import sys
 from collections.abc import Iterator
@@ -20,10 +19,6 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from stripescan.workflows.scanning import BoardShutdown, Terminated
-
-#: The errors of a disk that cannot take the session (full, over quota, a file too large,
-#: read-only, failing): a fault like a device's, not bad input.
-STORAGE_FAULTS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EROFS, errno.EIO})
 
 _STOPS = tuple(
     s for s in (signal.SIGINT, signal.SIGTERM, getattr(signal, "SIGHUP", None)) if s is not None

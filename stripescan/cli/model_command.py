@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from stripescan.cli.modelling_options import add_modelling_arguments, replay_config
+from stripescan.cli.modelling_options import add_modelling_arguments, replay_config, voxel_size_mm
 
 
 def add_parser(commands: argparse._SubParsersAction) -> None:
@@ -19,7 +19,9 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
     parser.add_argument("voxels", type=Path, metavar="VOXELS.ply", help="the voxels")
     parser.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
     parser.add_argument("--config", type=Path, metavar="CONFIG.yaml", help="stage parameters")
-    parser.add_argument("--voxel-mm", type=float, default=10.0, help="voxel size, mm (default 10)")
+    parser.add_argument(
+        "--voxel-mm", type=voxel_size_mm, default=10.0, help="voxel size, mm (default 10)"
+    )
     add_modelling_arguments(parser)
     parser.set_defaults(run=run)
 

@@ -1,9 +1,11 @@
-"""The options the commands that model share (replay, model, demo): the CAD, the node counts,
-the replay configuration, and replaying one session in this process."""
+"""The options the commands that model share (replay, model, demo, triangulate): the CAD, the
+node counts, the voxel size, the replay configuration, and replaying one session in this
+process."""
 
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from dataclasses import replace
 from pathlib import Path
@@ -24,6 +26,17 @@ def add_modelling_arguments(parser: argparse.ArgumentParser) -> None:
         help="GNG node counts (default: the configuration's, 250)",
     )
     parser.add_argument("--quiet", action="store_true", help="no progress or summary")
+
+
+def voxel_size_mm(text: str) -> float:
+    """``--voxel-mm``: a voxel's side, a positive finite number of mm."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"expected a positive voxel size in mm, got {text!r}")
+    return value
 
 
 def node_counts(text: str) -> tuple[int, ...]:

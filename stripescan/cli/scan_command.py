@@ -34,7 +34,8 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from stripescan.cli.capture_stops import STORAGE_FAULTS, report_stop, stop_signals
+    from stripescan.cli import STORAGE_FAULTS
+    from stripescan.cli.capture_stops import report_stop, stop_signals
     from stripescan.cli.progress import ProgressBar
     from stripescan.config.rig_config import load_rig_config
     from stripescan.drivers.boards.laser_board import BoardError

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from stripescan.cli.modelling_options import voxel_size_mm
 from stripescan.triangulation.stripes import METHODS, StripeSettings
 
 
@@ -32,7 +33,7 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
         choices=METHODS,
         help=f"stripe centre method (default {StripeSettings.method})",
     )
-    parser.add_argument("--voxel-mm", type=float, help="voxel size, mm (default 10)")
+    parser.add_argument("--voxel-mm", type=voxel_size_mm, help="voxel size, mm (default 10)")
     parser.add_argument("--min-hits", type=int, help="points a voxel needs to count (default 1)")
     parser.add_argument(
         "--no-cross-check", action="store_true", help="keep points the cameras disagree on"

@@ -227,11 +227,20 @@ def _read_camera(item: FieldReader, folder: Path) -> CameraConfig:
 
 def _read_board(board: FieldReader, folder: Path) -> BoardConfig:
     dialect = board.choice("dialect", tuple(BOARD_DIALECTS), default="stripescan")
-    return BoardConfig(
+    config = BoardConfig(
         port=board.text("port") if board.has("port") else None,
         dialect=dialect,
         options=_options(board, BOARD_DIALECTS, dialect, f"{dialect} board", _BOARD_KEYS, folder),
     )
+    # The board checks its options when built (a port is only opened later): a bad value is
+    # the rig file's error, named by its field.
+    try:
+        config.board(config.port or "unopened", (0,))
+    except FieldError as error:
+        if error.field not in config.options:
+            raise
+        board.fail(error.field, error.expected, error.got)
+    return config
 
 
 def _options(

@@ -63,6 +63,11 @@ _TARGET_KEYS = (
 )
 
 
+# The paper's grid has 100 voxels a side; a 4 m cell at 0.04 mm would need 100,000. More is a
+# unit mistake (voxel_mm 1e-300 went through and made nothing of the scan).
+MAX_VOXELS_PER_SIDE = 100_000
+
+
 @dataclass(frozen=True)
 class Workspace:
     """The scanned volume: an axis-aligned box in the world frame cut into cubic voxels (mm),
@@ -77,6 +82,13 @@ class Workspace:
             raise FieldError("size_mm", "3 positive lengths (mm)", list(self.size_mm))
         if not is_positive_finite(self.voxel_mm):
             raise FieldError("voxel_mm", "a positive length (mm)", self.voxel_mm)
+        if max(self.size_mm) / self.voxel_mm > MAX_VOXELS_PER_SIDE:
+            raise FieldError(
+                "voxel_mm",
+                f"at most {MAX_VOXELS_PER_SIDE} voxels along the workspace's longest side "
+                f"({max(self.size_mm):g} mm)",
+                self.voxel_mm,
+            )
 
     @property
     def lattice(self) -> Lattice:

@@ -34,6 +34,11 @@ def look_at(
     return T
 
 
+# A sweep renders eight frames of a second or so: beyond this a scene is a typo, not a plan
+# (a step of 1e-9 mm asked for 1.6 TiB of poses).
+MAX_SWEEPS = 100_000
+
+
 def _raster(path: FieldReader) -> list[np.ndarray]:
     """Sensor poses looking down at world -z, tilted by ``tilt_deg`` about world x (towards +y
     when positive), along rows parallel to world x, serpentine."""
@@ -43,6 +48,8 @@ def _raster(path: FieldReader) -> list[np.ndarray]:
     x0, x1 = path.numbers("x_mm", (2,))
     step = path.number("step_mm", positive=True)
     rows = path.numbers("y_mm")
+    if abs(x1 - x0) / step + 1 > MAX_SWEEPS:
+        path.fail("step_mm", f"a step giving at most {MAX_SWEEPS} sweeps along x_mm", step)
     xs = np.arange(x0, x1 + 1e-9 * abs(x1 - x0) + 1e-9, step)
     poses = []
     for r, y in enumerate(rows):

@@ -36,13 +36,14 @@ def is_positive_finite(value: object) -> bool:
 
 
 def check_int_range(what: str, value: object, low: int, high: int, unit: str = "") -> int:
-    """``value`` when it is an integer in ``low``..``high``; ValueError naming ``what`` else.
+    """``value`` when it is an integer in ``low``..``high``; FieldError for the field ``what``
+    else.
 
     ``unit`` (such as "ms") is said after the range.
     """
     if not is_int(value) or not low <= value <= high:
         unit = f" {unit}" if unit else ""
-        raise ValueError(f"{what} must be an integer in {low}..{high}{unit}, got {value!r}")
+        raise FieldError(what, f"an integer in {low}..{high}{unit}", value)
     return int(value)
 
 

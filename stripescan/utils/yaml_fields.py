@@ -52,7 +52,11 @@ def load_yaml(path: str | os.PathLike[str]) -> Any:
 
     A missing or unreadable file raises the usual OSError.
     """
-    text = Path(path).read_text(encoding="utf-8")
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except UnicodeDecodeError as error:
+        found = f"byte {error.object[error.start]:#04x} at offset {error.start}"
+        raise FieldError("", "a UTF-8 text file", found, path=path) from None
     try:
         return yaml.safe_load(text)
     except yaml.YAMLError as error:
