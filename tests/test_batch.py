@@ -6,6 +6,7 @@ from __future__ import annotations
 import os
 import shutil
 import signal
+import subprocess
 import sys
 
 import numpy as np
@@ -179,3 +180,27 @@ def test_a_worker_killed_mid_batch_is_survived(sessions, serial, client, tmp_pat
     for _, out in jobs:
         assert _report(out) == serial[out.name]
     client.wait_for_workers(2, timeout=60)  # the nanny starts the killed worker again
+
+
+def test_the_local_cluster_listens_on_loopback_only(client):
+    """Whoever reaches a scheduler can run code on its workers."""
+    addresses = [client.scheduler.address, *client.scheduler_info()["workers"]]
+    assert addresses and all(a.startswith("tcp://127.0.0.1:") for a in addresses), addresses
+
+
+def test_a_batch_leaves_no_process_behind(sessions, tmp_path):
+    """The command in its own process group: when it has exited, the group is empty (the
+    workers, their render workers and multiprocessing's resource tracker all reaped)."""
+    pytest.importorskip("distributed", reason="needs the cluster extra")
+    config = tmp_path / "replay.yaml"
+    config.write_text("pictures: {renderer: none}\n")
+    command = [sys.executable, "-m", "stripescan.cli", "replay", str(sessions["south"]),
+               str(sessions["east"]), "--out", str(tmp_path / "out"), "--config", str(config),
+               "--nodes", "50", "--workers", "2", "--quiet"]  # fmt: skip
+    batch_run = subprocess.Popen(command, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    _, err = batch_run.communicate(timeout=300)
+    assert batch_run.returncode == 0, err
+    # The command led its own group: the group's id is its pid.
+    group = subprocess.run(["ps", "-o", "pid=,stat=,args=", "-g", str(batch_run.pid)],
+                           capture_output=True, text=True).stdout  # fmt: skip
+    assert group.strip() == "", group

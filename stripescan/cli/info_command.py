@@ -43,7 +43,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"  warning: {warning}")
     try:
         rig = session_calibration(session)
-    except FieldError as error:
+    except (FieldError, OSError) as error:
         print(f"  calibration: unusable: {error}")
         return 1
     print(f"  calibration: rig {rig.name!r}, {len(rig.cameras)} cameras, {len(rig.lasers)} lasers")

@@ -121,17 +121,35 @@ def cluster_client(scheduler: str | None = None, workers: int | None = None) -> 
         raise ValueError(f"a local cluster needs at least one worker, got {workers}")
     # One single-threaded process per core: the stages are CPU-bound and partly hold the GIL.
     # A task's error comes back in its session's outcome; the workers' log would say it twice.
-    with (
-        LocalCluster(
-            n_workers=(os.cpu_count() or 1) if workers is None else workers,
-            threads_per_worker=1,
-            processes=True,
-            dashboard_address=None,
-            silence_logs=logging.CRITICAL,
-        ) as cluster,
-        Client(cluster) as client,
-    ):
-        yield client
+    # Whoever reaches a scheduler can run code on its workers: the local one listens on the
+    # loopback interface only.
+    try:
+        with (
+            LocalCluster(
+                n_workers=(os.cpu_count() or 1) if workers is None else workers,
+                threads_per_worker=1,
+                processes=True,
+                host="127.0.0.1",
+                dashboard_address=None,
+                silence_logs=logging.CRITICAL,
+            ) as cluster,
+            Client(cluster) as client,
+        ):
+            yield client
+    finally:
+        _stop_resource_tracker()
+
+
+def _stop_resource_tracker() -> None:
+    """Stop and reap the process multiprocessing started to track the workers' resources: it
+    would otherwise outlive the command until its pipe closes at exit, a process left behind
+    in the command's group. (A private method, CPython's own tests use it; absent, nothing is
+    done.) A later spawn starts the tracker again."""
+    from multiprocessing import resource_tracker
+
+    stop = getattr(resource_tracker._resource_tracker, "_stop", None)
+    if stop is not None:
+        stop()
 
 
 def output_folders(sessions: Sequence[str | Path], out: str | Path) -> list[Path]:

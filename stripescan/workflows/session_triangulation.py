@@ -91,10 +91,9 @@ class Triangulation:
 
 def session_calibration(reader: SessionReader) -> RigCalibration:
     """The calibration recorded in a session (``calibration/rig.yaml``), checked to hold every
-    camera and laser that the session's frames use; FieldError (naming the rig file) if not."""
+    camera and laser that the session's frames use; FieldError (naming the rig file) if not,
+    FileNotFoundError when there is none."""
     path = reader.calibration_dir / RIG_YAML
-    if not path.is_file():
-        raise format_error(path, "rig.yaml", "the session's calibration", "no such file")
     rig = load_rig_calibration(path)
     cameras = [camera.name for camera in rig.cameras]
     lasers = sorted(laser.id for laser in rig.lasers)
