@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import datetime
+import functools
 import importlib.metadata
 import math
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -784,3 +786,39 @@ def test_an_interrupt_right_after_a_row_is_appended_is_counted(tmp_path: Path, m
     assert len(reader) == 2 and reader.info["counts"]["frames"] == 2
     assert reader.info["counts"]["per_camera"] == {"cam0": 2, "cam1": 0}
     assert not any("counts" in warning for warning in reader.warnings)
+
+
+# --- fuzzing the reader -------------------------------------------------------------------
+
+
+@functools.cache
+def _template_session() -> Path:
+    """A small recorded session to damage (made once, never written to)."""
+    folder = Path(tempfile.mkdtemp(prefix="stripescan-fuzz-"))
+    record_session(folder / "s", sweeps=1)
+    return folder / "s"
+
+
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    name=st.sampled_from(["frames.csv", "session.yaml"]),
+    edits=st.lists(st.tuples(st.floats(0.0, 1.0), st.binary(max_size=12)), min_size=1, max_size=4),
+)
+def test_a_damaged_session_is_read_or_refused_by_name(name: str, edits) -> None:
+    """Bytes of frames.csv or session.yaml replaced at random: the reader serves the session
+    or raises SessionFormatError naming the file; nothing else escapes it. 15,000 examples
+    run once found nothing more; 300 run in make test."""
+    with tempfile.TemporaryDirectory() as folder:
+        session = Path(folder) / "s"
+        shutil.copytree(_template_session(), session)
+        data = bytearray((session / name).read_bytes())
+        for where, replacement in edits:
+            start = int(where * len(data))
+            data[start : start + len(replacement)] = replacement
+        (session / name).write_bytes(bytes(data))
+        try:
+            reader = SessionReader(session)
+            for frame in reader.frames[:2]:  # a row may now name an image that is not there
+                reader.read_image(frame)
+        except SessionFormatError as error:
+            assert str(session) in str(error)
