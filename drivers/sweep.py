@@ -15,9 +15,9 @@ from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 
 from stripescan.drivers.boards.laser_board import BoardError, LaserBoard
-from stripescan.drivers.cameras.camera import Camera, Frame
+from stripescan.drivers.cameras.camera import Camera, CameraError, Frame
 from stripescan.drivers.pose_sources import Pose, PoseSource
-from stripescan.drivers.session.session_format import AMBIENT_LASER
+from stripescan.drivers.session.session_format import AMBIENT_LASER, SessionFormatError
 from stripescan.drivers.session.session_writer import SessionWriter
 
 
@@ -120,6 +120,24 @@ class Sweeper:
             if missing:
                 yield from self.capture(sweep, laser, missing)
 
+    def _write(self, writer: SessionWriter, taken: SweepFrame) -> None:
+        """Write one frame; an image the session refuses (a size or format the camera was not
+        configured for) is the camera failing, not bad input."""
+        try:
+            writer.write_frame(
+                taken.frame.image,
+                sweep=taken.sweep,
+                camera=taken.frame.camera,
+                laser=taken.laser,
+                t_ns=taken.frame.t_ns,
+                exposure_us=taken.frame.exposure_us,
+                pose=taken.pose,
+            )
+        except SessionFormatError as error:
+            if error.field != "image":
+                raise
+            raise CameraError(f"camera {taken.frame.camera!r} gave a bad frame: {error}") from error
+
     def record(
         self,
         writer: SessionWriter,
@@ -139,15 +157,7 @@ class Sweeper:
                 time.sleep(max(0.0, next_start - time.monotonic()))
                 next_start = time.monotonic() + self.interval_s
                 for taken in self.sweep(sweep, done):
-                    writer.write_frame(
-                        taken.frame.image,
-                        sweep=sweep,
-                        camera=taken.frame.camera,
-                        laser=taken.laser,
-                        t_ns=taken.frame.t_ns,
-                        exposure_us=taken.frame.exposure_us,
-                        pose=taken.pose,
-                    )
+                    self._write(writer, taken)
                     written += 1
             if progress is not None:
                 progress(sweep + 1, sweeps)

@@ -410,3 +410,20 @@ def test_a_disk_that_cannot_take_a_frame_aborts_the_session_for_a_resume(tmp_pat
         _, err = resumed.communicate(timeout=60)
         assert resumed.returncode == 0, err
     assert assert_same_frames(out, 184).complete
+
+
+def test_a_camera_failing_mid_scan_is_a_device_fault_with_the_resume_hint(tmp_path, capsys):
+    """The playback camera's sixth frame is damaged, as a real camera's stream breaks: exit 1,
+    the lasers off, the frames before it kept for --resume."""
+    source = partial_copy(16, tmp_path / "cut")
+    damaged = source / SessionReader(source).frames[5].file
+    damaged.write_bytes(damaged.read_bytes()[:100])
+    out = tmp_path / "s"
+    with BoardEmulator() as emulator:
+        status = main(["scan", "--rig", str(rig_file(tmp_path, source)), "--board",
+                       emulator.device, "--out", str(out), "--sweeps", "2", "--quiet"])  # fmt: skip
+        assert emulator.mask == 0
+    err = capsys.readouterr().err
+    assert status == 1, err
+    assert "playback camera" in err and str(damaged) in err
+    assert f"{out} keeps 4 frames (complete it with --resume)" in err

@@ -21,7 +21,7 @@ from stripescan.drivers.cameras.camera import (
     PlaybackExhausted,
     PlaybackMismatch,
 )
-from stripescan.drivers.session.session_format import CameraSpec, FrameRecord
+from stripescan.drivers.session.session_format import CameraSpec, FrameRecord, SessionFormatError
 from stripescan.drivers.session.session_reader import SessionReader
 from stripescan.utils.validation import is_int
 
@@ -151,13 +151,17 @@ class PlaybackCamera(Camera):
         self._next += 1
 
     def retrieve(self) -> Frame:
-        """Decode the grabbed frame's PNG: exactly the stored uint8 image."""
+        """Decode the grabbed frame's PNG: exactly the stored uint8 image. A frame that cannot
+        be read (missing, damaged) is this camera failing, as a real one fails mid-stream."""
         reader = self._require_open()
         if self._grabbed is None:
             raise CameraError(f"{self.session_path}: retrieve() without a successful grab()")
         seq, record = self._grabbed
         self._grabbed = None
-        image = reader.read_image(record)
+        try:
+            image = reader.read_image(record)
+        except SessionFormatError as error:
+            raise CameraError(f"playback camera {self.id!r}: {error}") from error
         return Frame(image, self.id, seq, record.t_ns, record.exposure_us)
 
     def _require_open(self) -> SessionReader:
