@@ -100,8 +100,8 @@ def run(args: argparse.Namespace) -> int:
         return _calibrate_folder(args, board, limits)
     if args.capture is not None:
         shutdown = BoardShutdown()
-        with stop_signals():
-            try:
+        try:  # as in the scan command
+            with stop_signals():
                 summary = capture_session(
                     args.capture,
                     args.out,
@@ -110,10 +110,10 @@ def run(args: argparse.Namespace) -> int:
                     progress=ProgressBar("capture", quiet=args.quiet),
                     shutdown=shutdown,
                 )
-            except KeyboardInterrupt:
-                return report_stop("calibrate", "interrupted", args.out / "capture", 130, shutdown)
-            except Terminated:
-                return report_stop("calibrate", "terminated", args.out / "capture", 143, shutdown)
+        except KeyboardInterrupt:
+            return report_stop("calibrate", "interrupted", args.out / "capture", 130, shutdown)
+        except Terminated:
+            return report_stop("calibrate", "terminated", args.out / "capture", 143, shutdown)
         print(
             f"captured {summary.frames_written} frames in {summary.sweeps} sweeps into "
             f"{summary.path}"

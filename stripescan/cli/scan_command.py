@@ -43,11 +43,12 @@ def run(args: argparse.Namespace) -> int:
     from stripescan.workflows.scanning import BoardShutdown, Terminated, scan
 
     config = load_rig_config(args.rig)
-    # A closed terminal (SIGHUP) switches the lasers off as SIGTERM does, not kill outright;
-    # the handlers stay while the stop is reported, so a second signal cannot break that off.
+    # A closed terminal (SIGHUP) switches the lasers off as SIGTERM does, not kill outright.
+    # The try holds the handlers' whole block, so a stop the moment they are set is caught;
+    # after a stop every stop signal is ignored, so a second cannot break off the report.
     shutdown = BoardShutdown()
-    with stop_signals():
-        try:
+    try:
+        with stop_signals():
             summary = scan(
                 config,
                 args.out,
@@ -57,18 +58,16 @@ def run(args: argparse.Namespace) -> int:
                 progress=ProgressBar("sweeps", quiet=args.quiet),
                 shutdown=shutdown,
             )
-        except KeyboardInterrupt:
-            return report_stop("scan", "interrupted", args.out, 130, shutdown)
-        except Terminated:
-            return report_stop("scan", "terminated", args.out, 143, shutdown)
-        except (BoardError, CameraError) as exc:
-            return report_stop("scan", str(exc), args.out, 1, shutdown)
-        except OSError as exc:
-            if exc.errno not in STORAGE_FAULTS:
-                raise
-            return report_stop(
-                "scan", f"the session cannot be written: {exc}", args.out, 1, shutdown
-            )
+    except KeyboardInterrupt:
+        return report_stop("scan", "interrupted", args.out, 130, shutdown)
+    except Terminated:
+        return report_stop("scan", "terminated", args.out, 143, shutdown)
+    except (BoardError, CameraError) as exc:
+        return report_stop("scan", str(exc), args.out, 1, shutdown)
+    except OSError as exc:
+        if exc.errno not in STORAGE_FAULTS:
+            raise
+        return report_stop("scan", f"the session cannot be written: {exc}", args.out, 1, shutdown)
     verb = "resumed" if summary.resumed else "recorded"
     print(
         f"{summary.path}: {verb} {summary.frames_written} frames in {summary.seconds:.1f} s; "
