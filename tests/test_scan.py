@@ -427,3 +427,21 @@ def test_a_camera_failing_mid_scan_is_a_device_fault_with_the_resume_hint(tmp_pa
     assert status == 1, err
     assert "playback camera" in err and str(damaged) in err
     assert f"{out} keeps 4 frames (complete it with --resume)" in err
+
+
+@pytest.mark.parametrize("delay_s", [0.0, 0.3, 0.6, 1.0])
+def test_emulate_board_stops_cleanly_at_any_instant(delay_s):
+    """SIGTERM at chosen moments of its start (imports, the pty, the first line) and a second
+    right after: exit 0, no traceback."""
+    board_process = subprocess.Popen(
+        [sys.executable, "-m", "stripescan.cli", "emulate-board", "--quiet"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT,
+    )  # fmt: skip
+    time.sleep(delay_s)
+    board_process.terminate()
+    time.sleep(0.001)
+    board_process.terminate()
+    _, err = board_process.communicate(timeout=30)
+    assert "Traceback" not in err
+    # Before Python sets its handlers SIGTERM has its default action: the process just ends.
+    assert board_process.returncode in (0, -signal.SIGTERM), err

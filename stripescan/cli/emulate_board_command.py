@@ -29,10 +29,12 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    def terminate(signum: int, frame: object) -> None:
+    def stop(signum: int, frame: object) -> None:
+        # The first stop ends the loop; later ones must not break off the emulator's shutdown.
+        for number in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(number, signal.SIG_IGN)
         raise KeyboardInterrupt
 
-    signal.signal(signal.SIGTERM, terminate)
     emulator = BoardEmulator(
         dialect=args.dialect,
         lasers=args.lasers,
@@ -40,11 +42,15 @@ def run(args: argparse.Namespace) -> int:
         max_on_ms=args.max_on_ms,
         log_path=args.log,
     )
-    with emulator:
-        # The first line is the device for a rig file or --board; scripts read it.
-        print(emulator.device, flush=True)
-        shown = 0
-        try:
+    # The try holds the handlers from the moment they are set: a stop at any instant, even
+    # before the device is printed, ends the emulator cleanly with status 0.
+    try:
+        for number in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(number, stop)
+        with emulator:
+            # The first line is the device for a rig file or --board; scripts read it.
+            print(emulator.device, flush=True)
+            shown = 0
             while True:
                 events = emulator.events()
                 for event in events[shown:]:
@@ -53,6 +59,6 @@ def run(args: argparse.Namespace) -> int:
                 shown = len(events)
                 sys.stdout.flush()
                 time.sleep(0.05)
-        except KeyboardInterrupt:
-            pass
+    except KeyboardInterrupt:
+        pass
     return 0
