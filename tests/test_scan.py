@@ -159,15 +159,26 @@ def test_an_exception_mid_sweep_leaves_lasers_off_and_frames_intact(tmp_path, ca
 @pytest.mark.parametrize(
     ("sig", "code"), [(signal.SIGINT, 130), (signal.SIGTERM, 143), (signal.SIGHUP, 143)]
 )
-def test_ctrl_c_sigterm_and_sighup_switch_the_laser_off_and_abort(tmp_path, sig, code):
+@pytest.mark.parametrize(
+    "again_after_s", [None, 0.001, 0.05], ids=["once", "twice 1 ms", "twice 50 ms"]
+)
+def test_ctrl_c_sigterm_and_sighup_switch_the_laser_off_and_abort(
+    tmp_path, sig, code, again_after_s
+):
+    """A stop while laser 1 is on, and perhaps the same signal again ``again_after_s`` later,
+    while the lasers are being switched off and the session closed: that one is ignored."""
     out = tmp_path / "s"
     with BoardEmulator() as emulator:
         rig = rig_file(tmp_path, board={"max_on_ms": 5000}, settle_ms=400)
         scan = start_scan(rig, emulator.device, out)
         wait_until(lambda: emulator.mask == 0b010, 30, "laser 1 to be on")
         scan.send_signal(sig)
+        if again_after_s is not None:
+            time.sleep(again_after_s)
+            scan.send_signal(sig)
         _, err = scan.communicate(timeout=30)
         assert scan.returncode == code, err
+        assert "Traceback" not in err
         off = emulator.events()[-1]
     assert off.mask == 0 and off.reason == "command", "the host, not the watchdog, switched off"
     session = assert_same_frames(out, 4)
@@ -326,27 +337,6 @@ def test_a_calibration_without_a_laser_the_session_uses_is_a_clear_error(tmp_pat
     assert main(["triangulate", str(out), "--out", str(tmp_path / "t")]) == 2
     err = capsys.readouterr().err
     assert "rig.yaml" in err and "lasers" in err and "laser 2" in err
-
-
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
-@pytest.mark.parametrize("gap_s", [0.001, 0.05])
-def test_a_second_stop_during_shutdown_does_not_break_it_off(tmp_path, sig, gap_s):
-    """Two Ctrl-Cs or SIGTERMs ``gap_s`` apart: the first stops the scan, the second arrives
-    while the lasers are being switched off and the session closed, and is ignored."""
-    out = tmp_path / "s"
-    with BoardEmulator() as emulator:
-        rig = rig_file(tmp_path, board={"max_on_ms": 5000}, settle_ms=400)
-        scan = start_scan(rig, emulator.device, out)
-        wait_until(lambda: emulator.mask == 0b010, 30, "laser 1 to be on")
-        scan.send_signal(sig)
-        time.sleep(gap_s)
-        scan.send_signal(sig)
-        _, err = scan.communicate(timeout=30)
-        assert scan.returncode == (130 if sig == signal.SIGINT else 143), err
-        assert "Traceback" not in err
-        off = emulator.events()[-1]
-    assert off.mask == 0 and off.reason == "command"
-    assert assert_same_frames(out, 4).status == "aborted"
 
 
 def test_a_laser_the_board_switched_off_labels_no_frame(tmp_path, capsys):
