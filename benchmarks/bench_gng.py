@@ -5,14 +5,15 @@ The loop runs on one thread, so every figure is one core's; each is the median o
 
 - ``gng_signals_per_s_250_nodes``: a graph grown with the default parameters to 250 nodes, the
   paper's largest count, with the default ``neighbour_search="auto"``.
-- Scaling: graphs grown to 100-20,000 nodes (lambda_ = 20 keeps growing short), then timed on
-  the same graph with the brute scan (``gng_brute_...``) and with the grid (``gng_grid_...``).
+- Scaling: graphs grown to 100-20,000 nodes (an insertion interval λ = 20 keeps growing
+  short), then timed on the same graph with the brute scan (``gng_brute_...``) and with the
+  grid (``gng_grid_...``).
 - ``gng_grid_break_even_nodes``: where the grid overtakes the scan, interpolated linearly in
   time per signal between the two node counts around it; ``GRID_FROM_NODES`` in
   modeling/gng.py comes from it.
 - MDP: ``mdp.nodes.GrowingNeuralGasNode`` (pure Python, in its own venv: benchmarks/mdp_env.py)
   on the same points with the same parameters, grown from two of the points to 250 nodes
-  (lambda_ = 20; lambda_ only matters while a graph grows) and then timed, beside ours and as
+  (λ = 20; λ only matters while a graph grows) and then timed, beside ours and as
   the ratio of the two. Its signals are drawn uniformly from the points here. Its GNG differs
   in details that barely change its cost: it adds the distance, not its square, to the error,
   and gives an inserted node the mean error of its two parents.
@@ -69,7 +70,7 @@ def _scaling(points: np.ndarray) -> list[Figure]:
     rates = []
     for nodes in NODE_COUNTS:
         gng = GrowingNeuralGas(
-            nodes, lambda_=GROW_LAMBDA, n_signals=GROW_LAMBDA * nodes, random_state=0
+            nodes, insertion_interval=GROW_LAMBDA, n_signals=GROW_LAMBDA * nodes, random_state=0
         ).fit(points)
         rate = {}
         for search, signals in (("brute", _brute_signals(nodes)), ("grid", GRID_SIGNALS)):
@@ -106,7 +107,7 @@ def _mdp(points: np.ndarray, ours: float) -> list[Figure]:
         "eps_b": gng.epsilon_b,
         "eps_n": gng.epsilon_n,
         "max_age": gng.age_max,
-        "lambda_": GROW_LAMBDA,
+        "insertion_interval": GROW_LAMBDA,
         "alpha": gng.alpha,
         "d": 1.0 - gng.beta,  # MDP multiplies the errors by d after every signal
         "max_nodes": PAPER_NODES,

@@ -1,4 +1,4 @@
-"""Growing Neural Gas (Fritzke) as a scikit-learn-shaped estimator.
+"""Growing Neural Gas (Fritzke) as a scikit-learn estimator (``BaseEstimator``, ``ClusterMixin``).
 
 The algorithm follows the paper's section 3.1, steps i–xi (Fritzke's GNG):
 
@@ -14,10 +14,11 @@ vii.  set the age of edge s1–s2 to 0, creating it if absent;
 viii. remove the edges from s1 older than ``age_max`` (age > age_max), then the nodes left
       without edges (only edges from s1 ever age, so only s1's neighbours can lose their last
       edge);
-ix.   after every λ-th signal (counted since the last ``fit``), while fewer than
-      ``max_nodes`` nodes exist: take the node q of largest error and its neighbour f of
-      largest error, insert r at (w_q + w_f) / 2, replace edge q–f by q–r and r–f (age 0), then
-      E_q ← α E_q, E_f ← α E_f and E_r ← E_q (the new, already decreased value) — Fritzke's form;
+ix.   after every λ-th signal (λ = ``insertion_interval``, counted since the last ``fit``),
+      while fewer than ``max_nodes`` nodes exist: take the node q of largest error and its
+      neighbour f of largest error, insert r at (w_q + w_f) / 2, replace edge q–f by q–r and
+      r–f (age 0), then E_q ← α E_q, E_f ← α E_f and E_r ← E_q (the new, already decreased
+      value) — Fritzke's form;
 x.    after every signal (and after any insertion), decrease every error: E ← E − β E;
 xi.   ``fit`` runs exactly ``n_signals`` signals; growth stops once ``max_nodes`` nodes exist and
       the remaining signals only adapt positions and edges.
@@ -25,7 +26,11 @@ xi.   ``fit`` runs exactly ``n_signals`` signals; growth stops once ``max_nodes`
 Plain GNG has no utility criterion (GNG-U): a node that never wins keeps the edges it has to
 other never-winning nodes, since only a winner's edges age. Nodes inserted in the gap between
 two separated clusters before the edge across it aged out stay there as a small stranded
-component; ``predict`` on the input points tells the nodes that win from those that do not.
+component; :meth:`nearest_node` of the input points tells the nodes that win from those that
+do not.
+
+As a scikit-learn clusterer, the clusters are the graph's connected components, the objects of
+the paper: ``labels_`` and :meth:`predict` give each point the component of its nearest node.
 
 Random numbers are drawn with numpy (two start indices, then all signal indices up front), and
 the per-signal loop runs compiled (:mod:`stripescan.modeling.gng_kernels`, cached numba, no
@@ -35,7 +40,11 @@ fastmath), so one seed gives the same graph bit for bit.
 from __future__ import annotations
 
 import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
+from sklearn.base import BaseEstimator, ClusterMixin
+from sklearn.utils.validation import check_is_fitted, validate_data
 
 from stripescan.modeling.gng_kernels import neighbour_lists, pick, run_signals
 
@@ -50,7 +59,7 @@ GRID_FROM_NODES = 220
 _SEARCHES = ("auto", "brute", "grid")
 
 
-class GrowingNeuralGas:
+class GrowingNeuralGas(ClusterMixin, BaseEstimator):
     """Growing Neural Gas network fitted to points (N, D), usually D = 3 in mm.
 
     Parameters
@@ -58,11 +67,12 @@ class GrowingNeuralGas:
     max_nodes:
         Largest number of nodes; insertion stops when it is reached.
     n_signals:
-        Signals applied by :meth:`fit`. ``None`` means ``2 * lambda_ * max_nodes``: growing from 2
-        to ``max_nodes`` nodes takes ``(max_nodes - 2) * lambda_`` signals, so at least as many
-        again are left to settle the graph.
-    lambda_:
-        Signals between node insertions.
+        Signals applied by :meth:`fit`. ``None`` means ``2 * insertion_interval * max_nodes``:
+        growing from 2 to ``max_nodes`` nodes takes ``(max_nodes - 2) * insertion_interval``
+        signals, so at least as many again are left to settle the graph.
+    insertion_interval:
+        Signals between node insertions (the paper's λ; a name ending in ``_`` would read as a
+        fitted attribute to scikit-learn).
     epsilon_b, epsilon_n:
         Fractions of the way to the signal by which the winner and its neighbours move.
     age_max:
@@ -90,8 +100,13 @@ class GrowingNeuralGas:
     edge_ages_: (E,) int64 age of each edge of ``edges_``.
     errors_: (K,) float64 accumulated squared error per node (mm²).
     n_signals_seen_: signals applied since the last :meth:`fit`.
+    n_features_in_: D.
+    node_labels_: (K,) int64 the connected component of each node, numbered in node order.
+    n_components_: the number of connected components.
+    labels_: (N,) int64 the component of each fitted point's nearest node.
 
-    These attributes are the whole learned state: :meth:`partial_fit` continues from them.
+    The nodes, edges, ages, errors and signal count are the whole learned state:
+    :meth:`partial_fit` continues from them.
     """
 
     def __init__(
@@ -99,7 +114,7 @@ class GrowingNeuralGas:
         max_nodes: int = 250,
         *,
         n_signals: int | None = None,
-        lambda_: int = 600,
+        insertion_interval: int = 600,
         epsilon_b: float = 0.05,
         epsilon_n: float = 0.0006,
         age_max: int = 88,
@@ -111,7 +126,7 @@ class GrowingNeuralGas:
     ) -> None:
         self.max_nodes = max_nodes
         self.n_signals = n_signals
-        self.lambda_ = lambda_
+        self.insertion_interval = insertion_interval
         self.epsilon_b = epsilon_b
         self.epsilon_n = epsilon_n
         self.age_max = age_max
@@ -121,14 +136,18 @@ class GrowingNeuralGas:
         self.neighbour_search = neighbour_search
         self.random_state = random_state
 
-    def fit(self, points: np.ndarray, sample_weight: np.ndarray | None = None) -> GrowingNeuralGas:
-        """Fit from scratch: two start nodes, then ``n_signals`` signals drawn from ``points``.
+    def fit(
+        self, X: np.ndarray, y: None = None, sample_weight: np.ndarray | None = None
+    ) -> GrowingNeuralGas:
+        """Fit from scratch: two start nodes, then ``n_signals`` signals drawn from ``X``.
 
-        ``points`` (N, D) mm, N ≥ 2; ``sample_weight`` (N,) non-negative and positive for at
-        least 2 points, the relative probability of drawing each point (uniform when ``None``).
+        ``X`` (N, D) points (mm), N ≥ 2; ``y`` is ignored (unsupervised); ``sample_weight``
+        (N,) non-negative and positive for at least 2 points, the relative probability of
+        drawing each point (uniform when ``None``).
         """
         self._check_params()
-        x, weight = _check_input(points, sample_weight)
+        x = validate_data(self, X, reset=True, dtype=np.float64, ensure_min_samples=2)
+        weight = _check_weight(sample_weight, x.shape[0])
         self._rng = np.random.default_rng(self.random_state)
         start = self._rng.choice(x.shape[0], size=2, replace=False, p=weight / weight.sum())
         self.nodes_ = x[start].copy()
@@ -137,15 +156,17 @@ class GrowingNeuralGas:
         self.errors_ = np.zeros(2)
         self.n_signals_seen_ = 0
         self._apply(x, weight, self._resolved_n_signals())
+        self._label(x)
         return self
 
     def partial_fit(
         self,
-        points: np.ndarray,
+        X: np.ndarray,
+        y: None = None,
         sample_weight: np.ndarray | None = None,
         n_signals: int | None = None,
     ) -> GrowingNeuralGas:
-        """Apply ``n_signals`` more signals drawn from ``points``, continuing the fitted state.
+        """Apply ``n_signals`` more signals drawn from ``X``, continuing the fitted state.
 
         Fits from scratch (with ``n_signals`` if given) when not fitted yet. ``n_signals`` None
         means the same count as :meth:`fit` would run. Insertions keep counting λ over the
@@ -156,15 +177,12 @@ class GrowingNeuralGas:
             if n_signals is not None:
                 self.n_signals = n_signals
             try:
-                return self.fit(points, sample_weight)
+                return self.fit(X, sample_weight=sample_weight)
             finally:
                 self.n_signals = saved
         self._check_params()
-        x, weight = _check_input(points, sample_weight)
-        if x.shape[1] != self.nodes_.shape[1]:
-            raise ValueError(
-                f"points have {x.shape[1]} dimensions, the network {self.nodes_.shape[1]}"
-            )
+        x = validate_data(self, X, reset=False, dtype=np.float64, ensure_min_samples=2)
+        weight = _check_weight(sample_weight, x.shape[0])
         if not 2 <= self.nodes_.shape[0] <= self.max_nodes:
             raise ValueError(
                 f"need 2 to max_nodes={self.max_nodes} nodes, have {self.nodes_.shape[0]}"
@@ -175,21 +193,34 @@ class GrowingNeuralGas:
         if not hasattr(self, "_rng"):
             self._rng = np.random.default_rng(self.random_state)
         self._apply(x, weight, count)
+        self._label(x)
         return self
 
-    def predict(self, points: np.ndarray) -> np.ndarray:
+    def nearest_node(self, X: np.ndarray) -> np.ndarray:
         """Index into ``nodes_`` of the nearest node (Euclidean) of each point (M, D) → (M,)."""
-        if not hasattr(self, "nodes_"):
-            raise ValueError("GrowingNeuralGas is not fitted")
-        x = np.asarray(points, dtype=np.float64)
-        if x.ndim != 2 or x.shape[1] != self.nodes_.shape[1]:
-            raise ValueError(f"points must be (M, {self.nodes_.shape[1]}), got {x.shape}")
+        check_is_fitted(self)
+        x = validate_data(self, X, reset=False, dtype=np.float64)
         _, index = cKDTree(self.nodes_).query(x)
         return np.asarray(index, dtype=np.int64)
 
+    def predict(self, X: np.ndarray) -> np.ndarray:
+        """The connected component (``node_labels_``) of each point's nearest node, (M,)."""
+        check_is_fitted(self)
+        return self.node_labels_[self.nearest_node(X)]
+
+    def _label(self, x: np.ndarray) -> None:
+        """The components of the graph, and of the fitted points ``x`` through their nodes."""
+        k = len(self.nodes_)
+        i, j = self.edges_.T
+        adjacency = coo_matrix((np.ones(len(i)), (i, j)), shape=(k, k))
+        self.n_components_, labels = connected_components(adjacency, directed=False)
+        self.node_labels_ = labels.astype(np.int64)
+        _, nearest = cKDTree(self.nodes_).query(x)
+        self.labels_ = self.node_labels_[nearest]
+
     def _resolved_n_signals(self) -> int:
         if self.n_signals is None:
-            return 2 * self.lambda_ * self.max_nodes
+            return 2 * self.insertion_interval * self.max_nodes
         return self.n_signals
 
     def _check_params(self) -> None:
@@ -199,7 +230,11 @@ class GrowingNeuralGas:
                 "max_nodes >= 2",
             ),
             (self.n_signals is None or self.n_signals >= 0, "n_signals >= 0 or None"),
-            (isinstance(self.lambda_, int | np.integer) and self.lambda_ >= 1, "lambda_ >= 1"),
+            (
+                isinstance(self.insertion_interval, int | np.integer)
+                and self.insertion_interval >= 1,
+                "insertion_interval >= 1",
+            ),
             (0.0 < self.epsilon_b <= 1.0, "0 < epsilon_b <= 1"),
             (0.0 <= self.epsilon_n <= 1.0, "0 <= epsilon_n <= 1"),
             (isinstance(self.age_max, int | np.integer) and self.age_max >= 1, "age_max >= 1"),
@@ -239,7 +274,7 @@ class GrowingNeuralGas:
             size = min(_DRAW_CHUNK, count - done)
             signals = pick(cdf, guide, self._rng.random(size) * cdf[-1])
             n_seen, nbr, nage = run_signals(
-                x, signals, w, err, nbr, nage, deg, active, n_seen, int(self.lambda_),
+                x, signals, w, err, nbr, nage, deg, active, n_seen, int(self.insertion_interval),
                 float(self.epsilon_b), float(self.epsilon_n), int(self.age_max),
                 float(self.alpha), float(self.beta), self.error_decay == "lazy", grid_from,
             )  # fmt: skip
@@ -271,27 +306,17 @@ class GrowingNeuralGas:
         return never
 
 
-def _check_input(
-    points: np.ndarray, sample_weight: np.ndarray | None
-) -> tuple[np.ndarray, np.ndarray]:
-    """Validate points (N, D) and weights (N,); return both as float64 arrays."""
-    x = np.asarray(points, dtype=np.float64)
-    if x.ndim != 2 or x.shape[1] < 1:
-        raise ValueError(f"points must be a 2-D array (N, D), got shape {x.shape}")
-    if x.shape[0] < 2:
-        raise ValueError(f"need at least 2 points, got {x.shape[0]}")
-    if not np.all(np.isfinite(x)):
-        raise ValueError("points contain non-finite values")
+def _check_weight(sample_weight: np.ndarray | None, n: int) -> np.ndarray:
+    """The (n,) float64 sampling weights: uniform when None, else checked."""
     if sample_weight is None:
-        weight = np.ones(x.shape[0])
-    else:
-        weight = np.asarray(sample_weight, dtype=np.float64)
-        if weight.shape != (x.shape[0],):
-            raise ValueError(f"sample_weight must have shape ({x.shape[0]},), got {weight.shape}")
-        if not np.all(np.isfinite(weight)):
-            raise ValueError("sample_weight contains non-finite values")
-        if np.any(weight < 0):
-            raise ValueError("sample_weight contains negative values")
-        if np.count_nonzero(weight > 0) < 2:
-            raise ValueError("sample_weight is all zero or positive for fewer than 2 points")
-    return x, weight
+        return np.ones(n)
+    weight = np.asarray(sample_weight, dtype=np.float64)
+    if weight.shape != (n,):
+        raise ValueError(f"sample_weight must have shape ({n},), got {weight.shape}")
+    if not np.all(np.isfinite(weight)):
+        raise ValueError("sample_weight contains non-finite values")
+    if np.any(weight < 0):
+        raise ValueError("sample_weight contains negative values")
+    if np.count_nonzero(weight > 0) < 2:
+        raise ValueError("sample_weight is all zero or positive for fewer than 2 points")
+    return weight

@@ -415,7 +415,7 @@ def run_signals(
     deg: np.ndarray,
     active: np.ndarray,
     n_seen: int,
-    lambda_: int,
+    insertion_interval: int,
     epsilon_b: float,
     epsilon_n: float,
     age_max: int,
@@ -514,7 +514,7 @@ def run_signals(
             nage[s2, _slot_of(nbr, deg, s2, s1)] = 0
         n_seen += 1
         # ix
-        if n_seen % lambda_ == 0 and n_active < cap:
+        if n_seen % insertion_interval == 0 and n_active < cap:
             q = -1
             for i in range(top):
                 if active[i] and (q < 0 or err[i] > err[q]):

@@ -161,7 +161,7 @@ def model_obstacles(
     points = np.asarray(points_mm, dtype=np.float64)
     gng = GrowingNeuralGas(n_nodes, random_state=random_state, **(gng_params or {}))
     gng.fit(points, sample_weight=density)
-    nearest = gng.predict(points)
+    nearest = gng.nearest_node(points)
     winners = np.zeros(len(gng.nodes_), dtype=bool)
     winners[nearest] = True
     edges = gng.edges_

@@ -6,6 +6,8 @@ import numpy as np
 import pytest
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
+from sklearn.base import clone
+from sklearn.utils.estimator_checks import check_estimator
 
 from stripescan.modeling import gng_kernels
 from stripescan.modeling.gng import GRID_FROM_NODES, GrowingNeuralGas
@@ -22,7 +24,7 @@ def _two_clusters(n: int = 2000, gap_mm: float = 1000.0) -> np.ndarray:
 def test_line_segment_gives_ordered_chain() -> None:
     t = np.linspace(0.0, 100.0, 500)
     points = np.column_stack([t, 2.0 * t, np.zeros_like(t)])
-    gng = GrowingNeuralGas(12, lambda_=100, n_signals=3600, random_state=0).fit(points)
+    gng = GrowingNeuralGas(12, insertion_interval=100, n_signals=3600, random_state=0).fit(points)
     assert gng.nodes_.shape == (12, 3)
     # Ranking nodes along the line, each edge must join consecutive ranks: a connected chain.
     rank = np.empty(12, dtype=np.int64)
@@ -33,7 +35,7 @@ def test_line_segment_gives_ordered_chain() -> None:
 
 
 def test_edges_are_sorted_pairs() -> None:
-    gng = GrowingNeuralGas(30, lambda_=50, n_signals=3000, random_state=1)
+    gng = GrowingNeuralGas(30, insertion_interval=50, n_signals=3000, random_state=1)
     gng.fit(np.random.default_rng(0).normal(size=(500, 3)))
     e = gng.edges_
     assert e.dtype == np.int64 and np.all(e[:, 0] < e[:, 1])
@@ -47,7 +49,7 @@ def _with_a_far_node(search: str) -> tuple[GrowingNeuralGas, int]:
     s2, so its edge only ages; for the grid it stretches the box far beyond the points), then
     3000 more signals; and the node count before the far node was hung."""
     points = np.random.default_rng(2).uniform(-10.0, 10.0, size=(400, 3))
-    gng = GrowingNeuralGas(20, lambda_=10**6, n_signals=300, random_state=3)
+    gng = GrowingNeuralGas(20, insertion_interval=10**6, n_signals=300, random_state=3)
     gng.neighbour_search = search
     gng.fit(points)
     k = gng.nodes_.shape[0]
@@ -67,7 +69,7 @@ def test_unsampled_far_node_is_removed_by_edge_ageing() -> None:
 
 def test_growth_reaches_max_nodes_and_stops() -> None:
     points = np.random.default_rng(4).uniform(0.0, 100.0, size=(1000, 3))
-    gng = GrowingNeuralGas(25, lambda_=20, n_signals=2000, random_state=0).fit(points)
+    gng = GrowingNeuralGas(25, insertion_interval=20, n_signals=2000, random_state=0).fit(points)
     assert gng.nodes_.shape[0] == 25
     gng.partial_fit(points, n_signals=500)
     assert gng.nodes_.shape[0] == 25
@@ -75,7 +77,7 @@ def test_growth_reaches_max_nodes_and_stops() -> None:
 
 def test_default_n_signals_documented_value() -> None:
     points = np.random.default_rng(4).uniform(0.0, 100.0, size=(200, 3))
-    gng = GrowingNeuralGas(5, lambda_=10, random_state=0).fit(points)
+    gng = GrowingNeuralGas(5, insertion_interval=10, random_state=0).fit(points)
     assert gng.n_signals_seen_ == 2 * 10 * 5
     assert gng.nodes_.shape[0] == 5
 
@@ -84,7 +86,9 @@ def test_same_seed_same_graph_other_seed_differs() -> None:
     points = np.random.default_rng(6).normal(scale=50.0, size=(800, 3))
 
     def run(seed: int) -> GrowingNeuralGas:
-        return GrowingNeuralGas(40, lambda_=50, n_signals=4000, random_state=seed).fit(points)
+        return GrowingNeuralGas(40, insertion_interval=50, n_signals=4000, random_state=seed).fit(
+            points
+        )
 
     a, b, c = run(7), run(7), run(8)
     assert np.array_equal(a.nodes_, b.nodes_) and np.array_equal(a.edges_, b.edges_)
@@ -96,18 +100,18 @@ def test_sample_weight_concentrates_nodes() -> None:
     points = _two_clusters(gap_mm=200.0)
     heavy = points[:, 0] < 100.0
     weight = np.where(heavy, 9.0, 1.0)
-    gng = GrowingNeuralGas(40, lambda_=50, n_signals=6000, random_state=0)
+    gng = GrowingNeuralGas(40, insertion_interval=50, n_signals=6000, random_state=0)
     gng.fit(points, sample_weight=weight)
     # Count the nodes that win points of each cluster (stranded gap nodes win none).
-    n_heavy = np.unique(gng.predict(points[heavy])).size
-    n_light = np.unique(gng.predict(points[~heavy])).size
+    n_heavy = np.unique(gng.nearest_node(points[heavy])).size
+    n_light = np.unique(gng.nearest_node(points[~heavy])).size
     assert n_heavy > 2 * n_light
 
 
 def test_zero_weight_points_are_never_drawn() -> None:
     points = _two_clusters(gap_mm=1000.0)
     weight = (points[:, 0] < 500.0).astype(float)
-    gng = GrowingNeuralGas(20, lambda_=50, n_signals=3000, random_state=0)
+    gng = GrowingNeuralGas(20, insertion_interval=50, n_signals=3000, random_state=0)
     # Start nodes may land in the unweighted cluster; after that no signal goes there.
     gng.fit(points, sample_weight=weight)
     assert np.all(gng.nodes_[:, 0] < 500.0)
@@ -116,18 +120,18 @@ def test_zero_weight_points_are_never_drawn() -> None:
 def test_predict_is_nearest_node() -> None:
     rng = np.random.default_rng(9)
     points = rng.normal(scale=30.0, size=(600, 3))
-    gng = GrowingNeuralGas(30, lambda_=40, n_signals=2000, random_state=0).fit(points)
+    gng = GrowingNeuralGas(30, insertion_interval=40, n_signals=2000, random_state=0).fit(points)
     queries = rng.normal(scale=40.0, size=(300, 3))
     brute = np.argmin(((queries[:, None, :] - gng.nodes_[None]) ** 2).sum(-1), axis=1)
-    assert np.array_equal(gng.predict(queries), brute)
+    assert np.array_equal(gng.nearest_node(queries), brute)
 
 
 def test_separated_clusters_give_two_components_of_live_nodes() -> None:
     points = _two_clusters()
-    gng = GrowingNeuralGas(30, lambda_=50, n_signals=8000, random_state=0).fit(points)
+    gng = GrowingNeuralGas(30, insertion_interval=50, n_signals=8000, random_state=0).fit(points)
     # Plain GNG strands nodes inserted in the gap (they never win, so their mutual edges never
     # age); the nodes that win some point must form one component per cluster.
-    live = np.unique(gng.predict(points))
+    live = np.unique(gng.nearest_node(points))
     assert live.size >= 10
     e = gng.edges_[np.isin(gng.edges_, live).all(axis=1)]
     k = gng.nodes_.shape[0]
@@ -144,7 +148,7 @@ def test_separated_clusters_give_two_components_of_live_nodes() -> None:
 def test_errors_decay_geometrically_between_signals() -> None:
     points = np.random.default_rng(10).uniform(0.0, 50.0, size=(300, 3))
     beta = 0.01
-    gng = GrowingNeuralGas(10, lambda_=10**6, n_signals=200, beta=beta, random_state=0)
+    gng = GrowingNeuralGas(10, insertion_interval=10**6, n_signals=200, beta=beta, random_state=0)
     gng.fit(points)
     before = gng.errors_.copy()
     assert np.all(before > 0)
@@ -156,7 +160,9 @@ def test_errors_decay_geometrically_between_signals() -> None:
 
 def test_insertion_halves_errors_and_places_node_midway() -> None:
     points = np.array([[0.0, 0.0], [10.0, 0.0]])
-    gng = GrowingNeuralGas(3, lambda_=1, n_signals=0, beta=0.0, random_state=0).fit(points)
+    gng = GrowingNeuralGas(3, insertion_interval=1, n_signals=0, beta=0.0, random_state=0).fit(
+        points
+    )
     gng.nodes_ = np.array([[0.0, 0.0], [10.0, 0.0]])
     gng.edges_ = np.array([[0, 1]])
     gng.edge_ages_ = np.array([0])
@@ -172,7 +178,9 @@ def test_insertion_halves_errors_and_places_node_midway() -> None:
 
 def test_partial_fit_unfitted_fits_from_scratch() -> None:
     points = np.random.default_rng(11).normal(size=(100, 2))
-    gng = GrowingNeuralGas(8, lambda_=10, random_state=0).partial_fit(points, n_signals=50)
+    gng = GrowingNeuralGas(8, insertion_interval=10, random_state=0).partial_fit(
+        points, n_signals=50
+    )
     assert gng.n_signals_seen_ == 50 and gng.nodes_.shape[1] == 2
     assert gng.n_signals is None
 
@@ -180,9 +188,9 @@ def test_partial_fit_unfitted_fits_from_scratch() -> None:
 @pytest.mark.parametrize(
     ("points", "weight", "message"),
     [
-        (np.zeros((5,)), None, "2-D"),
-        (np.zeros((1, 3)), None, "at least 2"),
-        (np.array([[0.0, 0.0, np.nan], [1.0, 1.0, 1.0]]), None, "non-finite"),
+        (np.zeros((5,)), None, "Expected 2D array"),
+        (np.zeros((1, 3)), None, "1 sample.* a minimum of 2 is required"),
+        (np.array([[0.0, 0.0, np.nan], [1.0, 1.0, 1.0]]), None, "Input X contains NaN"),
         (np.zeros((3, 3)), np.array([1.0, -1.0, 1.0]), "negative"),
         (np.zeros((3, 3)), np.zeros(3), "all zero"),
         (np.zeros((3, 3)), np.ones(2), "shape"),
@@ -190,13 +198,19 @@ def test_partial_fit_unfitted_fits_from_scratch() -> None:
     ],
 )
 def test_invalid_input_raises(points: np.ndarray, weight: np.ndarray | None, message: str) -> None:
-    with pytest.raises(ValueError, match=message):
+    with pytest.raises(ValueError, match=message):  # scikit-learn's messages for X
         GrowingNeuralGas(5, n_signals=10).fit(points, sample_weight=weight)
 
 
 @pytest.mark.parametrize(
     "params",
-    [{"max_nodes": 1}, {"lambda_": 0}, {"epsilon_b": 0.0}, {"age_max": 0}, {"beta": 1.0}],
+    [
+        {"max_nodes": 1},
+        {"insertion_interval": 0},
+        {"epsilon_b": 0.0},
+        {"age_max": 0},
+        {"beta": 1.0},
+    ],
 )
 def test_invalid_parameters_raise(params: dict) -> None:
     with pytest.raises(ValueError, match="invalid parameter"):
@@ -205,10 +219,10 @@ def test_invalid_parameters_raise(params: dict) -> None:
 
 def test_predict_checks_dimension_and_fitted() -> None:
     with pytest.raises(ValueError, match="not fitted"):
-        GrowingNeuralGas().predict(np.zeros((1, 3)))
+        GrowingNeuralGas().nearest_node(np.zeros((1, 3)))
     gng = GrowingNeuralGas(5, n_signals=10, random_state=0).fit(np.eye(3))
-    with pytest.raises(ValueError, match="points must be"):
-        gng.predict(np.zeros((1, 2)))
+    with pytest.raises(ValueError, match="expecting 3 features"):
+        gng.nearest_node(np.zeros((1, 2)))
 
 
 def test_lazy_and_eager_error_decay_give_the_same_graph():
@@ -245,7 +259,7 @@ def test_grid_gives_the_brute_graph_bit_for_bit() -> None:
     points = rng.uniform(0.0, 300.0, size=(20_000, 3))
     points[np.arange(len(points)), rng.integers(0, 3, len(points))] = 0.0
     brute, grid, auto = _fit_each_search(
-        points, max_nodes=300, lambda_=20, n_signals=12_000, random_state=4
+        points, max_nodes=300, insertion_interval=20, n_signals=12_000, random_state=4
     )
     assert brute.nodes_.shape[0] == 300 > GRID_FROM_NODES  # auto switched to the grid mid-run
     _assert_same_graph(brute, grid)
@@ -260,7 +274,7 @@ def test_grid_breaks_distance_ties_like_the_scan() -> None:
     graphs = _fit_each_search(
         points,
         max_nodes=120,
-        lambda_=10,
+        insertion_interval=10,
         n_signals=3_000,
         epsilon_b=1.0,
         epsilon_n=0.5,
@@ -274,18 +288,18 @@ def test_grid_follows_nodes_across_cells_and_removals() -> None:
     rng = np.random.default_rng(13)
     here = rng.uniform(0.0, 100.0, size=(5_000, 3))
     graphs = _fit_each_search(
-        here, max_nodes=200, lambda_=20, n_signals=5_000, age_max=5, random_state=2
+        here, max_nodes=200, insertion_interval=20, n_signals=5_000, age_max=5, random_state=2
     )
     for gng in graphs:
         # No insertions while the data drift 150 mm in x: the winners follow across many cells,
         # and nodes left behind lose their edges by ageing and are removed.
-        gng.lambda_ = 10**6
+        gng.insertion_interval = 10**6
         for step in range(1, 31):
             gng.partial_fit(here + [5.0 * step, 0.0, 2.0 * step], n_signals=2_000)
         assert gng.nodes_.shape[0] < 170
-        assert np.all(gng.nodes_[np.unique(gng.predict(here + [150.0, 0.0, 60.0])), 0] > 140.0)
+        assert np.all(gng.nodes_[np.unique(gng.nearest_node(here + [150.0, 0.0, 60.0])), 0] > 140.0)
         # Insertions again fill the freed slots.
-        gng.lambda_ = 20
+        gng.insertion_interval = 20
         gng.partial_fit(here, n_signals=2_000)
     for other in graphs[1:]:
         _assert_same_graph(graphs[0], other)
@@ -361,7 +375,7 @@ def test_pick_matches_searchsorted() -> None:
 def test_more_edges_than_list_slots_round_trip() -> None:
     # A star: node 0 with 39 edges, more than a neighbour list starts with.
     points = np.random.default_rng(16).normal(size=(500, 3))
-    gng = GrowingNeuralGas(60, lambda_=10**6, n_signals=0, random_state=0).fit(points)
+    gng = GrowingNeuralGas(60, insertion_interval=10**6, n_signals=0, random_state=0).fit(points)
     gng.nodes_ = np.random.default_rng(17).normal(size=(40, 3))
     gng.errors_ = np.zeros(40)
     gng.edges_ = np.column_stack([np.zeros(39, dtype=np.int64), np.arange(1, 40)])
@@ -381,3 +395,33 @@ def test_neighbour_search_parameter_is_checked() -> None:
         GrowingNeuralGas(5, n_signals=10, neighbour_search="grid").fit(np.eye(2))
     # "auto" scans where the grid cannot be used.
     GrowingNeuralGas(5, n_signals=10, random_state=0).fit(np.eye(2))
+
+
+# scikit-learn's checks that cannot hold for this estimator, and why.
+NOT_FOR_GNG = {
+    "check_sample_weight_equivalence_on_dense_data": "signals are drawn at random with "
+    "probability by weight: a weight of 2 and a repeated point give the same distribution "
+    "of draws, not the same draws, so not the same graph",
+}
+
+
+def test_scikit_learn_accepts_the_estimator() -> None:
+    """Every check of check_estimator passes but the one above; 49 of its 53 pass, two skip
+    (pandas, the array API, not installed)."""
+    check_estimator(
+        GrowingNeuralGas(max_nodes=20, random_state=0), expected_failed_checks=NOT_FOR_GNG
+    )
+
+
+def test_clone_params_and_fit_predict() -> None:
+    rng = np.random.default_rng(0)
+    blobs = np.vstack([rng.normal(centre, 5.0, (60, 3)) for centre in ((0, 0, 0), (300, 0, 0))])
+    gng = GrowingNeuralGas(20, n_signals=20_000, insertion_interval=50, random_state=1)
+    twin = clone(gng)
+    assert twin.get_params() == gng.get_params() and not hasattr(twin, "nodes_")
+    labels = twin.fit_predict(blobs)
+    # A node stranded between the blobs (it never wins) is a component of its own.
+    assert twin.n_components_ >= 2 and np.array_equal(labels, twin.labels_)
+    assert len(set(labels[:60])) == 1 and len(set(labels[60:])) == 1 and labels[0] != labels[60]
+    assert np.array_equal(twin.predict(blobs), labels)
+    assert twin.set_params(max_nodes=10).max_nodes == 10

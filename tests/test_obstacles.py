@@ -69,7 +69,9 @@ def test_two_separated_cubes_are_modelled_as_two_obstacles():
     left = cube_surface(4000, corner_mm=(0.0, 0.0, 0.0), seed=0)
     right = cube_surface(4000, corner_mm=(400.0, 50.0, 0.0), seed=1)
     points = np.vstack([left, right])
-    model = model_obstacles(points, 100, gng_params={"lambda_": 100, "n_signals": 40_000})
+    model = model_obstacles(
+        points, 100, gng_params={"insertion_interval": 100, "n_signals": 40_000}
+    )
     assert len(model.obstacles) == 2
     assert set(model.cluster.tolist()) == {0, 1}
     left_cluster = model.cluster_of_point[:4000]

@@ -41,7 +41,7 @@ def test_a_gng_of_two_boxes_makes_two_obstacles_with_patches():
     points = np.vstack(boxes)
     gng = GrowingNeuralGas(60, n_signals=80_000, random_state=1).fit(points)
     winners = np.zeros(len(gng.nodes_), dtype=bool)
-    winners[np.unique(gng.predict(points))] = True
+    winners[np.unique(gng.nearest_node(points))] = True
     model = model_graph(len(gng.nodes_), gng.edges_, winners)
     assert model.n_clusters == 2
     sides = gng.nodes_[winners, 0] > 150
@@ -201,8 +201,10 @@ def test_complete_faces_leaves_out_nodes_and_checks_positions():
 
 def test_a_gng_of_a_cube_surface_is_closed_by_face_completion():
     points = cube_surface(6000)
-    gng = GrowingNeuralGas(150, n_signals=30_000, lambda_=100, random_state=0).fit(points)
-    node = gng.predict(points)
+    gng = GrowingNeuralGas(150, n_signals=30_000, insertion_interval=100, random_state=0).fit(
+        points
+    )
+    node = gng.nearest_node(points)
     winners = np.zeros(len(gng.nodes_), dtype=bool)
     winners[node] = True
     before = model_graph(len(gng.nodes_), gng.edges_, winners).triangles

@@ -38,14 +38,14 @@ def test_a_partial_file_changes_only_what_it_names(tmp_path):
         _write(
             tmp_path,
             "triangulation: {stripes: {method: steger}, cross_check: false, bounds_mm: null}\n"
-            "model: {nodes: [50, 100]}\ngng: {lambda_: 300, n_signals: 1000}\n",
+            "model: {nodes: [50, 100]}\ngng: {insertion_interval: 300, n_signals: 1000}\n",
         )
     )
     assert config.triangulation.stripes.method == "steger"
     assert config.triangulation.stripes.threshold_sigma == 6.0
     assert config.triangulation.cross_check is False and config.triangulation.bounds_mm is None
     assert config.model.nodes == (50, 100) and config.model.seed == 0
-    assert config.gng["lambda_"] == 300 and config.gng["n_signals"] == 1000
+    assert config.gng["insertion_interval"] == 300 and config.gng["n_signals"] == 1000
     assert config.gng["epsilon_b"] == 0.05
     assert config.density == ReplayConfig().density
 
@@ -62,7 +62,7 @@ def test_a_partial_file_changes_only_what_it_names(tmp_path):
         ("voxels: {min_hits: 0}\n", "voxels", "at least 1"),
         ("model: {nodes: [50, x]}\n", "model.nodes[1]", "an integer"),
         ("model: {nodes: 50}\n", "model.nodes", "a list"),
-        ("gng: {lambda_: 0.5}\n", "gng.lambda_", "an integer"),
+        ("gng: {insertion_interval: 0.5}\n", "gng.insertion_interval", "an integer"),
         ("gng: {max_nodes: 100}\n", "gng.max_nodes", "known key"),
         ("gng: {epsilon_b: 2.0}\n", "gng", "GrowingNeuralGas accepts"),
         ("pictures: {renderer: vulkan}\n", "pictures", "renderer must be"),
