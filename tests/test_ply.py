@@ -40,9 +40,9 @@ def test_fields_are_binary_scalar_properties_in_the_documented_dtypes(tmp_path):
     assert "element vertex 7" in header
     properties = {line.split()[2]: line.split()[1] for line in header if line.startswith("prop")}
     assert properties == {
-        "x": "float",
-        "y": "float",
-        "z": "float",
+        "x": "double",
+        "y": "double",
+        "z": "double",
         "camera": "int",
         "laser": "int",
         "sweep": "uint16",
@@ -55,7 +55,7 @@ def test_fields_are_binary_scalar_properties_in_the_documented_dtypes(tmp_path):
 
     read, back = read_ply_fields(path)
     assert read.dtype == np.float64 and read.shape == (7, 3)
-    np.testing.assert_array_equal(read, points.astype(np.float32))
+    np.testing.assert_array_equal(read, points)  # exactly the points written
     assert set(back) == set(fields)
     for name, values in fields.items():
         assert back[name].shape == (7,)
@@ -168,7 +168,7 @@ def _cut(path, keep: int):
 @pytest.mark.parametrize(
     ("damage", "message"),
     [
-        (lambda p: _cut(p, p.read_bytes().index(b"end_header\n") + 11), "ends 112 bytes short"),
+        (lambda p: _cut(p, p.read_bytes().index(b"end_header\n") + 11), "ends 196 bytes short"),
         (lambda p: _cut(p, len(p.read_bytes()) - 5), "ends 5 bytes short"),
         (lambda p: _cut(p, 40), "expected a PLY header"),
         (lambda p: p.write_bytes(p.read_bytes().replace(b"vertex 7", b"vertex 9")), "short"),
@@ -177,7 +177,7 @@ def _cut(path, keep: int):
 )
 def test_a_damaged_file_is_refused_not_read_as_far_as_it_goes(tmp_path, damage, message):
     path = tmp_path / "voxels.ply"
-    write_points_ply(path, _points(7), {"hits": np.ones(7, np.int32)})  # 16 bytes a vertex
+    write_points_ply(path, _points(7), {"hits": np.ones(7, np.int32)})  # 28 bytes a vertex
     damage(path)
     with pytest.raises(ValueError, match=message) as error:
         read_ply_fields(path)
@@ -190,11 +190,11 @@ def test_non_finite_points_are_refused_on_read_and_write(tmp_path):
     write_points_ply(path, points, {})
     data = bytearray(path.read_bytes())
     start = data.index(b"end_header\n") + 11
-    data[start + 12 : start + 16] = np.float32(np.nan).tobytes()  # vertex 1's x
+    data[start + 24 : start + 32] = np.float64(np.nan).tobytes()  # vertex 1's x
     path.write_bytes(bytes(data))
     with pytest.raises(ValueError, match="vertex 1: expected finite"):
         read_ply_fields(path)
-    points[2, 0] = 1e308  # finite, but not as the float32 the file stores
-    with pytest.raises(ValueError, match="finite as float32"):
+    points[2, 0] = np.inf
+    with pytest.raises(ValueError, match="points must be finite"):
         write_points_ply(tmp_path / "huge.ply", points, {})
     assert not (tmp_path / "huge.ply").exists()

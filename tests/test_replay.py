@@ -244,12 +244,15 @@ def test_the_model_command_models_a_voxel_file(fig10_replay, tmp_path, capsys):
     out = tmp_path / "model"
     voxels = fig10_replay.out / "voxels.ply"
     scene = FIG10 / "truth" / "scene.yaml"
-    argv = ["model", str(voxels), "--cad", str(scene), "--nodes", "50,100", "--out", str(out)]
+    argv = ["model", str(voxels), "--cad", str(scene), "--nodes", "50,250", "--out", str(out)]
     assert main(argv) == 0
     assert "paper's measure" in capsys.readouterr().out
     report = yaml.safe_load((out / "report.yaml").read_text())
-    assert [m["requested_nodes"] for m in report["models"]] == [50, 100]
+    assert [m["requested_nodes"] for m in report["models"]] == [50, 250]
     assert all(m["n_clusters"] == 2 for m in report["models"])
     assert report["cad"]["kept"] == fig10_replay.report["stages"]["cad"]["kept"]
-    for name in ("model-50.ply", "model-100-obstacle-001.ply", "errors.md"):
+    # The voxel file holds the replay's points exactly (double x, y, z): the same models, the
+    # same figures, times aside.
+    assert without_times(report["models"]) == without_times(fig10_replay.report["models"])
+    for name in ("model-50.ply", "model-250-obstacle-001.ply", "errors.md"):
         assert (out / name).is_file()

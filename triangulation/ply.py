@@ -1,7 +1,8 @@
 """Points and voxels to binary PLY files through Open3D, with one scalar property per field.
 
-Files are ``format binary_little_endian 1.0`` with ``float`` x, y, z in mm (world frame) and
-each field as its own vertex property, which CloudCompare shows as a scalar field. Open3D
+Files are ``format binary_little_endian 1.0`` with ``double`` x, y, z in mm (world frame: a
+point read back is the point written, so a model of a replay's voxel file is that replay's
+model) and each field as its own vertex property, which CloudCompare shows as a scalar field. Open3D
 0.20 writes attributes of five dtypes only — uint8 (``uchar``), uint16 (``uint16``), int32
 (``int``), float32 (``float``) and float64 (``double``) — and refuses int64, so fields are
 stored as: bool → uint8; uint8 and uint16 as they are; other integers → int32 when every
@@ -43,11 +44,10 @@ def write_points_ply(
     points = np.asarray(points_mm)
     if points.ndim != 2 or points.shape[1] != 3 or len(points) == 0:
         raise ValueError(f"{path}: points must be (N, 3) with N ≥ 1, got shape {points.shape}")
-    with np.errstate(over="ignore"):  # an overflow is what the check below refuses
-        stored = points.astype(np.float32)
+    stored = points.astype(np.float64)
     if not np.all(np.isfinite(stored)):
         bad = points[~np.all(np.isfinite(stored), axis=1)][0]
-        raise ValueError(f"{path}: points must be finite as float32 (mm), got {bad.tolist()}")
+        raise ValueError(f"{path}: points must be finite (mm), got {bad.tolist()}")
     if not path.parent.is_dir():
         raise FileNotFoundError(f"{path}: no folder {path.parent} to write into")
     cloud = o3d.t.geometry.PointCloud()

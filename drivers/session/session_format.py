@@ -47,8 +47,8 @@ _RESERVED_IDS = (CALIBRATION_DIR, TRUTH_DIR)
 # catches a pose with a missing or swapped component.
 QUATERNION_NORM_TOLERANCE = 1e-4
 
-# World points are stored as float32 (PLY): beyond 10 km from the origin their step exceeds
-# 1 mm, so a flange there is a unit mistake or a corrupt pose, not a robot cell.
+# A robot cell is metres across: a flange more than 10 km from the world origin is a unit
+# mistake or a corrupt pose (a legal 1e308 once made the replay's points unwritable).
 MAX_POSITION_MM = 1e7
 
 
