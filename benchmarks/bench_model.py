@@ -2,12 +2,15 @@
 sensor clouds.
 
 Table 1: the fixture's stripe images are triangulated into voxels, the CAD subtracted and the
-obstacle voxels modelled at 50 … 250 nodes with the default replay configuration; each of the
-three error measures (mm) and the clusters found are printed, the paper's measure beside the
-paper's figure. The ablation runs the same voxels with uniform sampling and with the plane-fit
-density at several floors, over several seeds, and reports the mean point-to-mesh error and
-how often the two obstacles come out as two clusters. Real clouds (PCL's, ../shared/data): the
-milk carton, and the mug once the table plane is removed, voxelised like a scan.
+obstacle voxels modelled at 50 … 250 nodes with the default replay configuration, over 8
+seeds; each error measure (mm; the paper's measure to the patch's triangles, as the paper
+defines it, and the strict point-to-mesh distance, each beside the paper's figure) is the mean
+over the seeds with the standard deviation between seeds, and so are the coverage (the share of
+obstacle voxels within one voxel of the mesh) and the clusters found. The ablation runs the
+same voxels with uniform sampling and with the plane-fit density at several floors, over
+several seeds, and reports the mean point-to-mesh error and how often the two obstacles come
+out as two clusters. Real clouds (PCL's, ../shared/data): the milk carton, and the mug once
+the table plane is removed, voxelised like a scan.
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ UNIFORM = None  # the ablation's name for sampling every point alike
 FLOORS = (0.0, 0.25, 0.5, 1.0, 2.0, 4.0, UNIFORM)
 ABLATION_NODES = (50, 150, 250)
 ABLATION_SEEDS = range(8)
+TABLE_SEEDS = range(8)
 
 
 def run() -> list[Figure]:
@@ -42,19 +46,39 @@ def run() -> list[Figure]:
 
 
 def _table_1(points: np.ndarray, cad) -> list[Figure]:
-    config = replace(ReplayConfig(), model=replace(ModelSettings(), nodes=PAPER_NODES))
-    modelling = model_voxels(points, cad, config, voxel_mm=10.0)
-    figures = [Figure("model_fig10_obstacle_voxels", float(modelling.obstacle.sum()), "voxels")]
-    for run, paper in zip(modelling.runs, PAPER_ERROR_MM, strict=True):
-        e, n = run.model.error, run.n_nodes
+    runs = {}
+    for seed in TABLE_SEEDS:
+        model = replace(ModelSettings(), nodes=PAPER_NODES, seed=seed)
+        modelling = model_voxels(points, cad, replace(ReplayConfig(), model=model), voxel_mm=10.0)
+        runs[seed] = modelling.runs
+    obstacle_voxels = float(modelling.obstacle.sum())
+    figures = [Figure("model_fig10_obstacle_voxels", obstacle_voxels, "voxels")]
+    for k, (n, paper) in enumerate(zip(PAPER_NODES, PAPER_ERROR_MM, strict=True)):
+        errors = [seed_runs[k].model.error for seed_runs in runs.values()]
+        clusters = [len(seed_runs[k].model.obstacles) for seed_runs in runs.values()]
+        seconds = [seed_runs[k].seconds for seed_runs in runs.values()]
+        paper_measure = [e.paper_mean_mm for e in errors]
+        strict = [e.strict_mean_mm for e in errors]
+        coverage = [100 * e.coverage for e in errors]
         figures += [
-            Figure(f"model_fig10_{n}_paper_measure", e.paper_mean_mm, "mm", baseline=paper),
-            Figure(f"model_fig10_{n}_paper_measure_std", e.paper_std_mm, "mm"),
-            Figure(f"model_fig10_{n}_point_to_mesh", e.strict_mean_mm, "mm", baseline=paper),
-            Figure(f"model_fig10_{n}_point_to_mesh_std", e.strict_std_mm, "mm"),
-            Figure(f"model_fig10_{n}_quantisation", e.quantisation_mean_mm, "mm"),
-            Figure(f"model_fig10_{n}_clusters", float(len(run.model.obstacles)), "clusters"),
-            Figure(f"model_fig10_{n}_seconds", run.seconds, "s"),
+            Figure(f"model_fig10_{n}_paper_measure", np.mean(paper_measure), "mm", paper),
+            Figure(f"model_fig10_{n}_paper_measure_seed_std", np.std(paper_measure), "mm"),
+            Figure(f"model_fig10_{n}_point_to_mesh", np.mean(strict), "mm", baseline=paper),
+            Figure(f"model_fig10_{n}_point_to_mesh_seed_std", np.std(strict), "mm"),
+            Figure(f"model_fig10_{n}_coverage", np.mean(coverage), "%", higher_is_better=True),
+            Figure(f"model_fig10_{n}_coverage_seed_std", np.std(coverage), "%"),
+            Figure(
+                f"model_fig10_{n}_quantisation",
+                float(np.mean([e.quantisation_mean_mm for e in errors])),
+                "mm",
+            ),
+            Figure(
+                f"model_fig10_{n}_seeds_with_two_clusters",
+                float(sum(c == 2 for c in clusters)),
+                "seeds",
+                higher_is_better=True,
+            ),
+            Figure(f"model_fig10_{n}_seconds", float(np.median(seconds)), "s"),
         ]
     return figures
 

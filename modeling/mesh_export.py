@@ -2,11 +2,14 @@
 vertex's obstacle as a field, and one per obstacle.
 
 Files are ``format binary_little_endian 1.0`` with ``float`` x, y, z in mm (the model's frame),
-one ``int`` field per vertex and faces as ``list uchar int vertex_indices``. Open3D reads them —
-positions and triangles with ``o3d.io.read_triangle_mesh``, the field with
-``o3d.t.io.read_point_cloud`` (see :func:`triangulation.ply.read_ply_fields`) — but cannot
-write them: Open3D 0.20 writes a tensor TriangleMesh through its legacy mesh, which drops every
-custom vertex attribute, so they are written here with numpy.
+``float`` nx, ny, nz (the unit vertex normal of the outward-wound triangles, zero for a node in
+none), ``uchar`` red, green, blue (a colour per obstacle, grey for a node left out), one
+``int`` field per vertex, faces as ``list uchar int vertex_indices`` and the GNG's graph as an
+``edge`` element of ``int`` vertex1, vertex2. Open3D reads them — positions, normals, colours
+and triangles with ``o3d.io.read_triangle_mesh``, the field with ``o3d.t.io.read_point_cloud``
+(see :func:`triangulation.ply.read_ply_fields`) — but cannot write them: Open3D 0.20 writes a
+tensor TriangleMesh through its legacy mesh, which drops every custom vertex attribute and the
+edges, so they are written here with numpy.
 
 As with the point files, a file is written whole or not at all
 (``stripescan.utils.atomic_files``), so a crash never leaves half a mesh under the final name.
@@ -19,20 +22,40 @@ from pathlib import Path
 
 import numpy as np
 
+from stripescan.modeling.mesh_orientation import vertex_normals
 from stripescan.utils.atomic_files import write_bytes_atomic
 
 _INT32 = np.iinfo(np.int32)
+# Obstacle colours (sRGB), by cluster number modulo their count: matplotlib's "tab10".
+PALETTE = np.array(
+    [[31, 119, 180], [255, 127, 14], [44, 160, 44], [214, 39, 40], [148, 103, 189],
+     [140, 86, 75], [227, 119, 194], [127, 127, 127], [188, 189, 34], [23, 190, 207]],
+    dtype=np.uint8,
+)  # fmt: skip
+LEFT_OUT = np.array([200, 200, 200], dtype=np.uint8)  # a node of no obstacle: light grey
+
+
+def cluster_colours(cluster: np.ndarray) -> np.ndarray:
+    """(K, 3) uint8 sRGB colour of each node's obstacle ``cluster`` (K,), -1 light grey."""
+    cluster = np.asarray(cluster, dtype=np.int64)
+    return np.where((cluster >= 0)[:, None], PALETTE[cluster % len(PALETTE)], LEFT_OUT)
 
 
 def write_model_mesh(
-    path: str | os.PathLike, nodes_mm: np.ndarray, triangles: np.ndarray, cluster: np.ndarray
+    path: str | os.PathLike,
+    nodes_mm: np.ndarray,
+    triangles: np.ndarray,
+    cluster: np.ndarray,
+    edges: np.ndarray,
 ) -> None:
     """Write the whole model to the PLY ``path``: vertex i is node i of ``nodes_mm`` (K, 3)
-    mm, with the field ``cluster`` from ``cluster`` (K,) (-1 for a node left out), and the
-    faces are ``triangles`` (T, 3) node indices."""
+    mm, with the field ``cluster`` from ``cluster`` (K,) (-1 for a node left out), the faces
+    are ``triangles`` (T, 3) and the edges ``edges`` (E, 2) node indices."""
     path = Path(path)
     nodes, triangles, cluster = _checked(path, nodes_mm, triangles, cluster)
-    _write_mesh(path, nodes, triangles, "cluster", cluster)
+    edges = _checked_edges(path, edges, len(nodes))
+    colours = cluster_colours(cluster)
+    _write_mesh(path, nodes, triangles, edges, colours, "cluster", cluster)
 
 
 def write_obstacle_meshes(
@@ -40,6 +63,7 @@ def write_obstacle_meshes(
     nodes_mm: np.ndarray,
     triangles: np.ndarray,
     cluster: np.ndarray,
+    edges: np.ndarray,
     prefix: str = "obstacle",
 ) -> list[Path]:
     """Write each obstacle's patches to ``folder``/``{prefix}-{c:03d}.ply`` for the clusters
@@ -47,11 +71,14 @@ def write_obstacle_meshes(
 
     An obstacle's vertices are its nodes of ``nodes_mm`` (K, 3) mm in node order, with the
     field ``node``, each one's index into ``nodes_mm``; its faces are the ``triangles``
-    (T, 3) whose corners are its nodes. An obstacle without patches gets vertices only.
+    (T, 3) whose corners are its nodes, its edges those of ``edges`` (E, 2) between two of its
+    nodes. An obstacle without patches gets vertices and edges only.
     Files of other obstacle numbers already in the folder are left alone.
     """
     folder = Path(folder)
     nodes, triangles, cluster = _checked(folder, nodes_mm, triangles, cluster)
+    edges = _checked_edges(folder, edges, len(nodes))
+    colours = cluster_colours(cluster)
     corner_cluster = cluster[triangles]
     if np.any(corner_cluster != corner_cluster[:, :1]) or np.any(corner_cluster < 0):
         raise ValueError(f"{folder}: every triangle's corners must be nodes of one cluster")
@@ -62,7 +89,8 @@ def write_obstacle_meshes(
         renumber[mine] = np.arange(len(mine))
         path = folder / f"{prefix}-{c:03d}.ply"
         faces = renumber[triangles[corner_cluster[:, 0] == c]]
-        _write_mesh(path, nodes[mine], faces, "node", mine)
+        links = renumber[edges[np.all(cluster[edges] == c, axis=1)]]
+        _write_mesh(path, nodes[mine], faces, links, colours[mine], "node", mine)
         paths.append(path)
     return paths
 
@@ -87,19 +115,42 @@ def _checked(
     return nodes, triangles, cluster.astype(np.int64)
 
 
+def _checked_edges(path: Path, edges: np.ndarray, n_nodes: int) -> np.ndarray:
+    edges = np.asarray(edges).reshape(-1, 2)
+    if len(edges) and (
+        not np.issubdtype(edges.dtype, np.integer) or edges.min() < 0 or edges.max() >= n_nodes
+    ):
+        raise ValueError(f"{path}: edges must be node index pairs 0 … {n_nodes - 1}")
+    return edges.astype(np.int64)
+
+
 def _write_mesh(
-    path: Path, vertices_mm: np.ndarray, faces: np.ndarray, field: str, values: np.ndarray
+    path: Path,
+    vertices_mm: np.ndarray,
+    faces: np.ndarray,
+    edges: np.ndarray,
+    colours: np.ndarray,
+    field: str,
+    values: np.ndarray,
 ) -> None:
-    """Write ``vertices_mm`` (V, 3) with the int32 ``field`` ``values`` (V,) and ``faces``
-    (F, 3) to the PLY ``path``, whole or not at all."""
+    """Write ``vertices_mm`` (V, 3) with their normals, ``colours`` (V, 3) uint8 and the
+    int32 ``field`` ``values`` (V,), ``faces`` (F, 3) and ``edges`` (E, 2) to the PLY
+    ``path``, whole or not at all."""
     if not path.parent.is_dir():
         raise FileNotFoundError(f"{path}: no folder {path.parent} to write into")
-    vertex = np.empty(len(vertices_mm), dtype=[("xyz", "<f4", (3,)), (field, "<i4")])
+    vertex = np.empty(
+        len(vertices_mm),
+        dtype=[("xyz", "<f4", (3,)), ("normal", "<f4", (3,)), ("rgb", "u1", (3,)),
+               (field, "<i4")],
+    )  # fmt: skip
     vertex["xyz"] = vertices_mm
+    vertex["normal"] = vertex_normals(vertices_mm, faces)
+    vertex["rgb"] = colours
     vertex[field] = values
     face = np.empty(len(faces), dtype=[("count", "u1"), ("corners", "<i4", (3,))])
     face["count"] = 3
     face["corners"] = faces
+    edge = np.asarray(edges, dtype="<i4").reshape(-1, 2)
     header = "\n".join(
         [
             "ply",
@@ -109,10 +160,20 @@ def _write_mesh(
             "property float x",
             "property float y",
             "property float z",
+            "property float nx",
+            "property float ny",
+            "property float nz",
+            "property uchar red",
+            "property uchar green",
+            "property uchar blue",
             f"property int {field}",
             f"element face {len(face)}",
             "property list uchar int vertex_indices",
+            f"element edge {len(edge)}",
+            "property int vertex1",
+            "property int vertex2",
             "end_header\n",
         ]
     )
-    write_bytes_atomic(path, header.encode("ascii") + vertex.tobytes() + face.tobytes())
+    body = vertex.tobytes() + face.tobytes() + edge.tobytes()
+    write_bytes_atomic(path, header.encode("ascii") + body)

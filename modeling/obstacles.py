@@ -17,6 +17,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from stripescan.modeling.gng import GrowingNeuralGas
+from stripescan.modeling.mesh_orientation import oriented_triangles
 from stripescan.modeling.model_error import ModelError, modelling_error
 from stripescan.modeling.patches import complete_faces, model_graph
 
@@ -105,8 +106,9 @@ def _describe(cluster: int, points: np.ndarray) -> Obstacle:
 class ObstacleModel:
     """The GNG model of one point set, over the K nodes that win at least one point.
 
-    ``nodes_mm`` (K, 3); ``edges`` (E, 2) and ``triangles`` (T, 3) node indices after
-    :func:`modeling.patches.complete_faces` (rows sorted); ``cluster`` (K,) each node's
+    ``nodes_mm`` (K, 3); ``edges`` (E, 2) node indices after
+    :func:`modeling.patches.complete_faces` (rows sorted) and ``triangles`` (T, 3) wound
+    consistently and outward (:mod:`modeling.mesh_orientation`); ``cluster`` (K,) each node's
     obstacle, 0 … len(obstacles) − 1; ``node_of_point`` (N,) and ``cluster_of_point`` (N,)
     each input point's nearest node and its obstacle; ``obstacles`` in cluster order;
     ``error`` the modelling error of the points against this model.
@@ -141,6 +143,7 @@ def model_obstacles(
     gng_params: dict[str, Any] | None = None,
     gap_mm: float | None = None,
     min_points: int = 1,
+    covered_mm: float = 10.0,
 ) -> ObstacleModel:
     """Model the (N, 3) points (mm) with a GNG of at most ``n_nodes`` nodes, as the paper does.
 
@@ -156,7 +159,8 @@ def model_obstacles(
     obstacles stand closer than the nodes' spacing (62 mm apart on the Fig. 10 fixture, against
     ~70 mm between 50 nodes) it links them across the gap, and the two would be one cluster.
     ``min_points``: a cluster of fewer points is noise (an outlier voxel, say); its nodes get
-    cluster -1 and it is no obstacle.
+    cluster -1 and it is no obstacle. ``covered_mm``: a point this near the mesh is covered
+    (:class:`~modeling.model_error.ModelError`'s coverage; one voxel).
     """
     points = np.asarray(points_mm, dtype=np.float64)
     gng = GrowingNeuralGas(n_nodes, random_state=random_state, **(gng_params or {}))
@@ -177,7 +181,9 @@ def model_obstacles(
     renumber = np.cumsum(winners) - 1
     node_of_point = renumber[nearest]
     nodes = gng.nodes_[winners]
-    triangles = renumber[triangles]
+    triangles = oriented_triangles(
+        nodes, renumber[triangles], cluster[winners], points, cluster[nearest]
+    )
     return ObstacleModel(
         nodes_mm=nodes,
         edges=renumber[edges],
@@ -186,7 +192,7 @@ def model_obstacles(
         node_of_point=node_of_point,
         cluster_of_point=cluster[nearest],
         obstacles=tuple(describe_obstacles(points, node_of_point, cluster[winners])),
-        error=modelling_error(points, nodes, triangles, node_of_point),
+        error=modelling_error(points, nodes, triangles, node_of_point, covered_mm=covered_mm),
     )
 
 

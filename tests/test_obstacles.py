@@ -85,10 +85,13 @@ def test_two_separated_cubes_are_modelled_as_two_obstacles():
     assert np.array_equal(np.unique(model.node_of_point), np.arange(len(model.nodes_mm)))
     assert len(model.triangles) >= 0.95 * (2 * len(model.nodes_mm) - 8)
     assert np.all(model.cluster[model.triangles] == model.cluster[model.triangles[:, :1]])
-    # Measured: paper 1.35 ± 1.57 mm, strict 4.40 ± 3.22 mm, quantisation 12.2 ± 4.3 mm.
+    # Measured: paper 4.22 ± 3.14 mm (to the triangles, not their planes), strict 4.22 ± 3.1
+    # mm, quantisation 12.1 ± 4.3 mm; 95.3 % of the points within one voxel of the mesh.
     error = model.error
     assert error.points_without_patch == 0
-    assert 0 < error.paper_mean_mm < error.strict_mean_mm < error.quantisation_mean_mm < 15.0
+    assert 0 < error.strict_mean_mm <= error.paper_mean_mm + 1e-4
+    assert error.paper_mean_mm < error.quantisation_mean_mm < 15.0
+    assert error.coverage > 0.9
     report = yaml.safe_load(yaml.safe_dump(model.as_dict()))
     assert report["n_nodes"] == 100 and len(report["obstacles"]) == 2
 

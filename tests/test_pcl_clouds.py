@@ -24,6 +24,9 @@ def test_a_real_object_is_one_obstacle(cloud, nodes):
     for run in model_voxels(voxels, None, config, voxel_mm=VOXEL_MM).runs:
         assert len(run.model.obstacles) == 1, run.n_nodes
         assert run.model.obstacles[0].n_points > 0.95 * len(voxels)
-        # measured: paper's measure 0.4-1.6 mm, point to mesh 1.0-5.9 mm
-        assert run.model.error.paper_mean_mm < 2.0
+        # Measured (5 mm voxels): the paper's measure, to the patch's triangles, 1.0-3.4 mm;
+        # point to mesh 1.0-5.9 mm; 69-98 % of the voxels within one voxel of the mesh, the
+        # least for the mug at 50 nodes.
+        assert run.model.error.paper_mean_mm < 4.0
         assert run.model.error.strict_mean_mm < 8.0
+        assert run.model.error.coverage > 0.65

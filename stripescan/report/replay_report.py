@@ -46,14 +46,16 @@ def modelling_report(modelling: Modelling) -> dict[str, Any]:
 
 
 def error_table(modelling: Modelling) -> str:
-    """The modelling errors (mm, mean ± std) by node count, as a Markdown table."""
+    """The modelling errors (mm, mean ± std) by node count and the share of the points within
+    one voxel of the mesh, as a Markdown table."""
     lines = [
-        "| nodes | clusters | triangles | paper's measure | point to mesh | quantisation |",
-        "| ---: | ---: | ---: | ---: | ---: | ---: |",
+        "| nodes | clusters | triangles | paper's measure | point to mesh | quantisation "
+        "| covered |",
+        "| ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
     ]
     for run in modelling.runs:
         if run.model is None:
-            lines.append(f"| {run.n_nodes} | – | – | {run.note} | | |")
+            lines.append(f"| {run.n_nodes} | – | – | {run.note} | | | |")
             continue
         e = run.model.error
         lines.append(
@@ -61,7 +63,8 @@ def error_table(modelling: Modelling) -> str:
             f"| {len(run.model.triangles)} "
             f"| {e.paper_mean_mm:.2f} ± {e.paper_std_mm:.2f} "
             f"| {e.strict_mean_mm:.2f} ± {e.strict_std_mm:.2f} "
-            f"| {e.quantisation_mean_mm:.2f} ± {e.quantisation_std_mm:.2f} |"
+            f"| {e.quantisation_mean_mm:.2f} ± {e.quantisation_std_mm:.2f} "
+            f"| {100 * e.coverage:.1f} % |"
         )
     return "\n".join(lines) + "\n"
 

@@ -117,7 +117,7 @@ def model_voxels(
         if nothing:
             runs.append(ModelRun(n_nodes, None, 0.0, "no obstacles to model"))
         else:
-            runs.append(_run(obstacles, density, n_nodes, config, min_points, gap_mm))
+            runs.append(_run(obstacles, density, n_nodes, config, min_points, gap_mm, voxel_mm))
         if progress is not None:
             progress(done, len(config.model.nodes))
     seconds["gng"] = sum(run.seconds for run in runs)
@@ -136,6 +136,7 @@ def _run(
     config: ReplayConfig,
     min_points: int,
     gap_mm: float,
+    voxel_mm: float,
 ) -> ModelRun:
     if len(points) < n_nodes:
         note = (
@@ -152,6 +153,7 @@ def _run(
         gng_params=config.gng,
         gap_mm=gap_mm,
         min_points=min_points,
+        covered_mm=voxel_mm,  # a voxel within one voxel of the mesh is covered
     )
     return ModelRun(n_nodes, model, time.perf_counter() - started)
 
@@ -165,12 +167,13 @@ def write_models(folder: Path, modelling: Modelling) -> list[dict[str, Any]]:
             continue
         model = run.model
         mesh = folder / f"model-{run.n_nodes}.ply"
-        write_model_mesh(mesh, model.nodes_mm, model.triangles, model.cluster)
+        write_model_mesh(mesh, model.nodes_mm, model.triangles, model.cluster, model.edges)
         pieces = write_obstacle_meshes(
             folder,
             model.nodes_mm,
             model.triangles,
             model.cluster,
+            model.edges,
             prefix=f"model-{run.n_nodes}-obstacle",
         )
         written.append(
