@@ -1,6 +1,8 @@
 """Obstacles of a point set as GNG clusters (the paper's section 3.2): what each one is and
-where it stands — point count, bounding box, centroid, posture (principal axes) and extent —
-and :func:`model_obstacles`, the whole modelling of one point set from GNG to modelling error.
+where it stands — point count, bounding box, centroid, the spread of its points (principal
+axes and extent), and its posture and size as the primitive fitted to it (box, cylinder or
+plane, :mod:`modeling.primitives`) — and :func:`model_obstacles`, the whole modelling of one
+point set from GNG to modelling error.
 
 All positions are in mm in the frame the points are given in (world, after CAD subtraction);
 every input point belongs to the cluster of its nearest node.
@@ -20,6 +22,7 @@ from stripescan.modeling.gng import GrowingNeuralGas
 from stripescan.modeling.mesh_orientation import oriented_triangles
 from stripescan.modeling.model_error import ModelError, modelling_error
 from stripescan.modeling.patches import complete_faces, model_graph
+from stripescan.modeling.primitives import MIN_POINTS, Primitive, fit_primitive
 
 
 @dataclass(frozen=True, eq=False)
@@ -33,7 +36,9 @@ class Obstacle:
     that the rows form a right-handed frame (the obstacle's posture). Axes of equal variance
     are not unique, e.g. for a cube's surface: then any orthonormal rows spanning them may come.
     ``extent_mm`` (3,): the spread of the points along each axis, max − min of their
-    projections.
+    projections. These describe the visible points, not the solid: ``primitive`` is the
+    box, cylinder or plane that explains them best, its posture and size the obstacle's (None
+    for fewer points than fix one), and ``fit_residuals_mm`` every kind's RMS residual.
     """
 
     cluster: int
@@ -43,6 +48,8 @@ class Obstacle:
     centroid_mm: np.ndarray
     axes: np.ndarray
     extent_mm: np.ndarray
+    primitive: Primitive | None
+    fit_residuals_mm: dict[str, float]
 
     def as_dict(self) -> dict[str, Any]:
         """Plain ints, floats and lists, e.g. for a YAML report."""
@@ -54,17 +61,24 @@ class Obstacle:
             "centroid_mm": self.centroid_mm.tolist(),
             "axes": self.axes.tolist(),
             "extent_mm": self.extent_mm.tolist(),
+            "primitive": None if self.primitive is None else self.primitive.as_dict(),
+            "fit_residuals_mm": dict(self.fit_residuals_mm),
         }
 
 
 def describe_obstacles(
-    points_mm: np.ndarray, node_of_point: np.ndarray, cluster_of_node: np.ndarray
+    points_mm: np.ndarray,
+    node_of_point: np.ndarray,
+    cluster_of_node: np.ndarray,
+    *,
+    tolerance_mm: float = 10.0,
 ) -> list[Obstacle]:
     """One :class:`Obstacle` per cluster that holds a point, in cluster order.
 
     ``points_mm`` (N, 3) mm; ``node_of_point`` (N,) the index of each point's nearest node;
     ``cluster_of_node`` (K,) each node's cluster as :func:`modeling.patches.model_graph`
-    numbers them, -1 for nodes left out, whose points are left out too.
+    numbers them, -1 for nodes left out, whose points are left out too; ``tolerance_mm`` the
+    primitives' RANSAC inlier distance (one voxel).
     """
     points = np.asarray(points_mm, dtype=np.float64)
     if points.ndim != 2 or points.shape[1] != 3:
@@ -77,12 +91,12 @@ def describe_obstacles(
         raise ValueError(f"node_of_point: expected node indices 0 … {len(cluster_of_node) - 1}")
     cluster_of_point = cluster_of_node[node]
     return [
-        _describe(int(c), points[cluster_of_point == c])
+        _describe(int(c), points[cluster_of_point == c], tolerance_mm)
         for c in np.unique(cluster_of_point[cluster_of_point >= 0]).tolist()
     ]
 
 
-def _describe(cluster: int, points: np.ndarray) -> Obstacle:
+def _describe(cluster: int, points: np.ndarray, tolerance_mm: float) -> Obstacle:
     centroid = points.mean(axis=0)
     centred = points - centroid
     _, vectors = np.linalg.eigh(centred.T @ centred / len(points))  # ascending variance
@@ -91,6 +105,11 @@ def _describe(cluster: int, points: np.ndarray) -> Obstacle:
         row *= np.sign(row[np.argmax(np.abs(row))])
     axes[2] = np.cross(axes[0], axes[1])
     along = centred @ axes.T
+    primitive, residuals = (
+        fit_primitive(points, tolerance_mm=tolerance_mm, seed=cluster)
+        if len(points) >= MIN_POINTS
+        else (None, {})
+    )
     return Obstacle(
         cluster=cluster,
         n_points=len(points),
@@ -99,6 +118,8 @@ def _describe(cluster: int, points: np.ndarray) -> Obstacle:
         centroid_mm=centroid,
         axes=axes,
         extent_mm=along.max(axis=0) - along.min(axis=0),
+        primitive=primitive,
+        fit_residuals_mm=residuals,
     )
 
 
@@ -191,7 +212,9 @@ def model_obstacles(
         cluster=cluster[winners],
         node_of_point=node_of_point,
         cluster_of_point=cluster[nearest],
-        obstacles=tuple(describe_obstacles(points, node_of_point, cluster[winners])),
+        obstacles=tuple(
+            describe_obstacles(points, node_of_point, cluster[winners], tolerance_mm=covered_mm)
+        ),
         error=modelling_error(points, nodes, triangles, node_of_point, covered_mm=covered_mm),
     )
 

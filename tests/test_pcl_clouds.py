@@ -30,3 +30,13 @@ def test_a_real_object_is_one_obstacle(cloud, nodes):
         assert run.model.error.paper_mean_mm < 4.0
         assert run.model.error.strict_mean_mm < 8.0
         assert run.model.error.coverage > 0.65
+
+
+def test_the_mug_is_a_cylinder_of_pcls_radius():
+    """PCL's cylinder segmentation of this mug finds a radius of 39.6 mm; measured here 40.3
+    mm at 100 nodes, a cylinder residual of 9.3 mm (the handle) against 10.8 for a box."""
+    config = replace(ReplayConfig(), model=replace(ModelSettings(), nodes=(100,)))
+    (run,) = model_voxels(mug_voxels(), None, config, voxel_mm=VOXEL_MM).runs
+    (mug,) = run.model.obstacles
+    assert mug.primitive.kind == "cylinder"
+    assert mug.primitive.radius_mm == pytest.approx(39.6, abs=3.0)

@@ -268,3 +268,21 @@ def test_the_model_command_models_a_voxel_file(fig10_replay, tmp_path, capsys):
     assert without_times(report["models"]) == without_times(fig10_replay.report["models"])
     for name in ("model-50.ply", "model-250-obstacle-001.ply", "errors.md"):
         assert (out / name).is_file()
+
+
+def test_the_obstacles_posture_and_size_come_from_fitted_primitives(fig10_replay):
+    """The scene's cube (350 mm, yaw 25°) and cylinder (radius 150 mm, vertical). Measured at
+    50 and 250 nodes: yaw 25.09° and 25.06°, horizontal sides 347.6-348.6 mm (the lower part
+    is hidden, so the height comes out 278 mm), box residual 1.9 and 1.6 mm; cylinder axis
+    within 0.02° of vertical, radius 152.1 mm, residual 0.4 mm."""
+    for model in fig10_replay.report["models"]:
+        fits = {o["primitive"]["kind"]: o["primitive"] for o in model["obstacles"]}
+        assert set(fits) == {"box", "cylinder"}, model["requested_nodes"]
+        box, cylinder = fits["box"], fits["cylinder"]
+        assert box["yaw_deg"] == pytest.approx(25.0, abs=2.0)
+        horizontal = [s for s, axis in zip(box["size_mm"], box["axes"], strict=True)
+                      if abs(axis[2]) < 0.5]  # fmt: skip
+        assert horizontal == pytest.approx([350.0, 350.0], abs=10.0)
+        tilt = np.degrees(np.arccos(min(1.0, abs(cylinder["axes"][2][2]))))
+        assert tilt < 2.0
+        assert cylinder["radius_mm"] == pytest.approx(150.0, abs=5.0)
