@@ -122,7 +122,7 @@ def fit_box(points: np.ndarray, tolerance_mm: float, seed: int) -> Primitive | N
         left = np.delete(left, inliers)
     if not normals:
         return None
-    axes = _frame_of(np.array(normals), points)
+    axes = _upright(_frame_of(np.array(normals), points))
     local = points @ axes.T
     # A stray voxel or two at an edge (a pixel that saw both the face and what lay behind it)
     # would stretch the box: it spans the points but the outermost half percent on each side.
@@ -262,6 +262,15 @@ def _circle(xy: np.ndarray) -> tuple[np.ndarray, float]:
     b = np.sum(xy**2, axis=1)
     (cx, cy, c), *_ = np.linalg.lstsq(a, b, rcond=None)
     return np.array([cx, cy]), float(np.sqrt(max(c + cx**2 + cy**2, 0.0)))
+
+
+def _upright(axes: np.ndarray) -> np.ndarray:
+    """The rows of a right-handed frame reordered so that the one nearest world z comes last,
+    pointing up, and the frame stays right-handed: a standing box's height is its third side."""
+    axes = axes[np.argsort(np.abs(axes[:, 2]), kind="stable")]
+    if axes[2, 2] < 0:
+        axes[2] = -axes[2]
+    return _right_handed(axes) if np.linalg.det(axes) > 0 else np.array([axes[1], axes[0], axes[2]])
 
 
 def _right_handed(axes: np.ndarray) -> np.ndarray:

@@ -286,3 +286,10 @@ def test_the_obstacles_posture_and_size_come_from_fitted_primitives(fig10_replay
         tilt = np.degrees(np.arccos(min(1.0, abs(cylinder["axes"][2][2]))))
         assert tilt < 2.0
         assert cylinder["radius_mm"] == pytest.approx(150.0, abs=5.0)
+    # and a planner's files of each model, listed in the report
+    for listed in fig10_replay.report["files"]["models"]:
+        planning = listed["planning"]
+        names = [planning["moveit_scene"], planning["urdf"], *planning["stl"]]
+        assert len(planning["stl"]) == 3 * 2  # primitive, box, hull of each obstacle
+        assert all((fig10_replay.out / name).is_file() for name in names)
+        assert (fig10_replay.out / planning["moveit_scene"]).read_text().count("\n* ") == 2

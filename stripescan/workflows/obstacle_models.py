@@ -22,8 +22,19 @@ from stripescan.config.replay_config import ReplayConfig
 from stripescan.config.scene import load_scene
 from stripescan.modeling.cad import CadModel, subtract_cad
 from stripescan.modeling.density import plane_fit_density
-from stripescan.modeling.mesh_export import write_model_mesh, write_obstacle_meshes
+from stripescan.modeling.mesh_export import (
+    cluster_colours,
+    write_model_mesh,
+    write_obstacle_meshes,
+)
 from stripescan.modeling.obstacles import ObstacleModel, model_obstacles
+from stripescan.modeling.planning_scene import (
+    PlannedObstacle,
+    write_moveit_scene,
+    write_stl,
+    write_urdf,
+)
+from stripescan.modeling.volumes import obstacle_volumes
 from stripescan.report.replay_report import error_table, modelling_report
 from stripescan.triangulation.ply import read_ply_fields
 from stripescan.utils.atomic_files import write_text_atomic
@@ -160,7 +171,10 @@ def _run(
 
 def write_models(folder: Path, modelling: Modelling) -> list[dict[str, Any]]:
     """Per node count, ``model-N.ply`` (nodes, patches, cluster per vertex) and one mesh per
-    obstacle, ``model-N-obstacle-KKK.ply``; returns the files written, node count by count."""
+    obstacle, ``model-N-obstacle-KKK.ply``, and for a planner ``model-N.scene`` (MoveIt),
+    ``model-N.urdf`` and per obstacle ``model-N-obstacle-KKK-{primitive,box,hull}.stl``
+    (metres, world frame); returns the files written, node count by count."""
+    points = modelling.points_mm[modelling.obstacle]
     written = []
     for run in modelling.runs:
         if run.model is None:
@@ -181,9 +195,31 @@ def write_models(folder: Path, modelling: Modelling) -> list[dict[str, Any]]:
                 "requested_nodes": run.n_nodes,
                 "mesh": mesh.name,
                 "obstacles": [Path(p).name for p in pieces],
+                "planning": _write_planning(folder, f"model-{run.n_nodes}", model, points),
             }
         )
     return written
+
+
+def _write_planning(
+    folder: Path, stem: str, model: ObstacleModel, points: np.ndarray
+) -> dict[str, Any]:
+    """The planner's files of one model (see :func:`write_models`), by kind."""
+    planned, meshes = [], []
+    for obstacle in model.obstacles:
+        if obstacle.primitive is None:
+            continue
+        name = f"{stem}-obstacle-{obstacle.cluster:03d}"
+        colour = tuple(int(c) for c in cluster_colours(np.array([obstacle.cluster]))[0])
+        planned.append(PlannedObstacle(name.replace("-", "_"), obstacle.primitive, colour))
+        volumes = obstacle_volumes(points[model.cluster_of_point == obstacle.cluster],
+                                   obstacle.primitive)  # fmt: skip
+        for kind in ("primitive", "box", "hull"):
+            write_stl(folder / f"{name}-{kind}.stl", *getattr(volumes, kind))
+            meshes.append(f"{name}-{kind}.stl")
+    write_moveit_scene(folder / f"{stem}.scene", stem.replace("-", "_"), planned)
+    write_urdf(folder / f"{stem}.urdf", stem.replace("-", "_"), planned)
+    return {"moveit_scene": f"{stem}.scene", "urdf": f"{stem}.urdf", "stl": meshes}
 
 
 def model_voxel_file(
