@@ -26,6 +26,7 @@ MODULES = (
     "benchmarks.bench_calibration",
     "benchmarks.bench_gng",
     "benchmarks.bench_model",
+    "benchmarks.bench_sensitivity",
     "benchmarks.bench_replay",
     "benchmarks.bench_batch",
 )
