@@ -270,7 +270,8 @@ def _upright(axes: np.ndarray) -> np.ndarray:
     axes = axes[np.argsort(np.abs(axes[:, 2]), kind="stable")]
     if axes[2, 2] < 0:
         axes[2] = -axes[2]
-    return _right_handed(axes) if np.linalg.det(axes) > 0 else np.array([axes[1], axes[0], axes[2]])
+    # Swapping the two horizontal rows restores the handedness the reordering may have lost.
+    return axes if np.linalg.det(axes) > 0 else axes[[1, 0, 2]]
 
 
 def _right_handed(axes: np.ndarray) -> np.ndarray:

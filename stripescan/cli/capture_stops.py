@@ -7,7 +7,8 @@ Ctrl-C (SIGINT) into KeyboardInterrupt, SIGTERM and SIGHUP (a closed terminal) i
 Only the first stop raises. A second one arriving while the first unwinds (two Ctrl-Cs in a
 row, a service manager's repeated SIGTERM) would otherwise break off the cleanup itself — the
 lasers-off command or the session's closing write — so it is ignored; the cleanup is bounded by
-the board's own timeouts.
+the board's own timeouts. :func:`report_stop` says why the capture stopped, what the board
+acknowledged of the lasers and what of the session is kept.
 """
 
 from __future__ import annotations
