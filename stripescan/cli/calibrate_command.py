@@ -101,7 +101,7 @@ def run(args: argparse.Namespace) -> int:
     if args.capture is not None:
         shutdown = BoardShutdown()
         try:  # as in the scan command
-            with stop_signals():
+            with stop_signals(Terminated):
                 summary = capture_session(
                     args.capture,
                     args.out,

@@ -1,8 +1,10 @@
-"""How a capture (``scan``, ``calibrate --capture``) stops, and what it says then.
+"""How a capture (``scan``, ``calibrate --capture``) or the board emulator stops, and what a
+capture says then.
 
 The signals that stop it are turned into exceptions that unwind through every cleanup:
-Ctrl-C (SIGINT) into KeyboardInterrupt, SIGTERM and SIGHUP (a closed terminal) into
-:class:`~stripescan.workflows.scanning.Terminated`.
+Ctrl-C (SIGINT) into KeyboardInterrupt, SIGTERM and SIGHUP (a closed terminal) into the
+exception the command gives (:class:`~stripescan.workflows.scanning.Terminated` for a
+capture). The module imports no workflow, so that the emulator stays light.
 
 Only the first stop raises. A second one arriving while the first unwinds (two Ctrl-Cs in a
 row, a service manager's repeated SIGTERM) would otherwise break off the cleanup itself — the
@@ -18,8 +20,10 @@ import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from stripescan.workflows.scanning import BoardShutdown, Terminated
+if TYPE_CHECKING:
+    from stripescan.workflows.scanning import BoardShutdown
 
 _STOPS = tuple(
     s for s in (signal.SIGINT, signal.SIGTERM, getattr(signal, "SIGHUP", None)) if s is not None
@@ -27,9 +31,9 @@ _STOPS = tuple(
 
 
 @contextmanager
-def stop_signals() -> Iterator[None]:
+def stop_signals(terminated: type[BaseException]) -> Iterator[None]:
     """Within the block, the first stop signal raises (KeyboardInterrupt for SIGINT,
-    Terminated otherwise) and sets every stop signal to be ignored; without a stop the previous
+    ``terminated`` otherwise) and sets every stop signal to be ignored; without a stop the previous
     handlers come back after. After one the command is on its way out, and a late second
     signal must not kill it before it has said what it kept and exited with the stop's status
     (nor during the interpreter's shutdown, which resets Python handlers but not SIG_IGN)."""
@@ -40,7 +44,7 @@ def stop_signals() -> Iterator[None]:
         stopped = True
         for number in _STOPS:
             signal.signal(number, signal.SIG_IGN)
-        raise KeyboardInterrupt if signum == signal.SIGINT else Terminated
+        raise KeyboardInterrupt if signum == signal.SIGINT else terminated
 
     previous = {number: signal.signal(number, stop) for number in _STOPS}
     try:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
 import time
 from pathlib import Path
@@ -17,7 +16,7 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
         help="run the laser board's firmware emulator on a pseudo-terminal",
         description="Start the laser board emulator on a new pseudo-terminal and print its "
         "device path (point a rig file's board.port or `scan --board` at it); then print "
-        "every laser change until Ctrl-C or SIGTERM.",
+        "every laser change until Ctrl-C, SIGTERM or SIGHUP.",
     )
     parser.add_argument("--dialect", choices=tuple(FIRMWARES), default="stripescan")
     parser.add_argument("--lasers", type=int, default=3, help="laser outputs (default 3)")
@@ -29,11 +28,7 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    def stop(signum: int, frame: object) -> None:
-        # The first stop ends the loop; later ones must not break off the emulator's shutdown.
-        for number in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(number, signal.SIG_IGN)
-        raise KeyboardInterrupt
+    from stripescan.cli.capture_stops import stop_signals
 
     emulator = BoardEmulator(
         dialect=args.dialect,
@@ -43,11 +38,10 @@ def run(args: argparse.Namespace) -> int:
         log_path=args.log,
     )
     # The try holds the handlers from the moment they are set: a stop at any instant, even
-    # before the device is printed, ends the emulator cleanly with status 0.
+    # before the device is printed, ends the emulator cleanly with status 0, and a second one
+    # cannot break off its shutdown.
     try:
-        for number in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(number, stop)
-        with emulator:
+        with stop_signals(KeyboardInterrupt), emulator:
             # The first line is the device for a rig file or --board; scripts read it.
             print(emulator.device, flush=True)
             shown = 0

@@ -48,7 +48,7 @@ def run(args: argparse.Namespace) -> int:
     # after a stop every stop signal is ignored, so a second cannot break off the report.
     shutdown = BoardShutdown()
     try:
-        with stop_signals():
+        with stop_signals(Terminated):
             summary = scan(
                 config,
                 args.out,
