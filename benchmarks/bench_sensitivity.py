@@ -13,6 +13,7 @@ user must hold down.
 
 from __future__ import annotations
 
+import copy
 from dataclasses import replace
 
 import numpy as np
@@ -83,7 +84,7 @@ def _with_pose_noise(reader: SessionReader, mm: float, deg: float, seed: int) ->
     for sweep in reader.sweeps():
         turn = Rotation.from_rotvec(rng.normal(size=3) * np.radians(deg) / np.sqrt(3))
         disturbed[sweep] = (rng.normal(0.0, mm, 3), turn.as_matrix())
-    noisy = SessionReader(reader.path)
+    noisy = copy.copy(reader)  # the session read once; only its frames' poses differ
     frames = []
     for frame in reader.frames:
         shift, turn = disturbed[frame.sweep]
