@@ -1,8 +1,8 @@
-"""Obstacles of a point set as GNG clusters (the paper's section 3.2): what each one is and
-where it stands — point count, bounding box, centroid, the spread of its points (principal
-axes and extent), and its posture and size as the primitive fitted to it (box, cylinder or
-plane, :mod:`modeling.primitives`) — and :func:`model_obstacles`, the whole modelling of one
-point set from GNG to modelling error.
+"""Obstacles of a point set as the GNG graph's connected components (the paper's section 3.2):
+what each one is and where it stands — point count, bounding box, centroid, the spread of its
+points (principal axes and extent), and its posture and size as the primitive fitted to it
+(box, cylinder or plane, :mod:`modeling.primitives`) — and :func:`model_obstacles`, the whole
+modelling of one point set from GNG to modelling error.
 
 All positions are in mm in the frame the points are given in (world, after CAD subtraction);
 every input point belongs to the cluster of its nearest node.
@@ -17,12 +17,15 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
+from sklearn.metrics import adjusted_rand_score
 
 from stripescan.modeling.gng import GrowingNeuralGas
+from stripescan.modeling.graph_objects import SpaceEvidence, object_edges
 from stripescan.modeling.mesh_orientation import oriented_triangles
 from stripescan.modeling.model_error import ModelError, modelling_error
 from stripescan.modeling.patches import complete_faces, model_graph
 from stripescan.modeling.primitives import MIN_POINTS, Primitive, fit_primitive
+from stripescan.triangulation.free_space import FreeSpace
 
 
 @dataclass(frozen=True, eq=False)
@@ -123,6 +126,25 @@ def _describe(cluster: int, points: np.ndarray, tolerance_mm: float) -> Obstacle
     )
 
 
+@dataclass(frozen=True)
+class CrossCheck:
+    """The objects against a clustering of the points themselves (joined within ``gap_mm``):
+    how many clusters of at least the smallest obstacle's points there are, and the adjusted
+    Rand index of the two labellings (1: the same partition; about 0: no better than chance),
+    noise counted as a label of its own."""
+
+    gap_mm: float
+    point_clusters: int
+    adjusted_rand_index: float
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "gap_mm": self.gap_mm,
+            "point_clusters": self.point_clusters,
+            "adjusted_rand_index": self.adjusted_rand_index,
+        }
+
+
 @dataclass(frozen=True, eq=False)
 class ObstacleModel:
     """The GNG model of one point set, over the K nodes that win at least one point.
@@ -132,7 +154,8 @@ class ObstacleModel:
     consistently and outward (:mod:`modeling.mesh_orientation`); ``cluster`` (K,) each node's
     obstacle, 0 … len(obstacles) − 1; ``node_of_point`` (N,) and ``cluster_of_point`` (N,)
     each input point's nearest node and its obstacle; ``obstacles`` in cluster order;
-    ``error`` the modelling error of the points against this model.
+    ``error`` the modelling error of the points against this model; ``cross_check`` the
+    objects against a clustering of the points, when one was asked for.
     """
 
     nodes_mm: np.ndarray
@@ -143,6 +166,7 @@ class ObstacleModel:
     cluster_of_point: np.ndarray
     obstacles: tuple[Obstacle, ...]
     error: ModelError
+    cross_check: CrossCheck | None = None
 
     def as_dict(self) -> dict[str, Any]:
         """Counts, obstacles and errors as plain values, e.g. for a YAML report."""
@@ -152,6 +176,7 @@ class ObstacleModel:
             "n_triangles": len(self.triangles),
             "obstacles": [obstacle.as_dict() for obstacle in self.obstacles],
             "error": self.error.as_dict(),
+            "cross_check": None if self.cross_check is None else self.cross_check.as_dict(),
         }
 
 
@@ -162,6 +187,9 @@ def model_obstacles(
     density: np.ndarray | None = None,
     random_state: int | None = 0,
     gng_params: dict[str, Any] | None = None,
+    free_space: FreeSpace | None = None,
+    measured_mm: np.ndarray | None = None,
+    clearance_mm: float = 15.0,
     gap_mm: float | None = None,
     min_points: int = 1,
     covered_mm: float = 10.0,
@@ -172,14 +200,17 @@ def model_obstacles(
     :func:`modeling.density.plane_fit_density`; uniform when None), ``random_state`` and
     any other :class:`~modeling.gng.GrowingNeuralGas` parameters in ``gng_params``. Only the
     nodes that are some point's nearest are kept (others describe no surface), the faces are
-    completed, and the clusters, obstacles and modelling error are read off.
+    completed, and the objects — the graph's connected components — the obstacles and the
+    modelling error are read off.
 
-    ``gap_mm``: points closer than this are one surface; an edge between nodes whose points
-    lie on surfaces farther apart than this (each node taken by the surface most of its points
-    are on) spans a gap and is cut. GNG joins the two nodes nearest each signal, so where two
-    obstacles stand closer than the nodes' spacing (62 mm apart on the Fig. 10 fixture, against
-    ~70 mm between 50 nodes) it links them across the gap, and the two would be one cluster.
-    ``min_points``: a cluster of fewer points is noise (an outlier voxel, say); its nodes get
+    ``free_space``: the voxels camera rays crossed; with it, edges across empty space are cut
+    and seams joined (:mod:`modeling.graph_objects`): empty is a crossed voxel farther than
+    ``clearance_mm`` from every point of ``measured_mm`` (M, 3), all that was measured, CAD's
+    included (default: the points). Without it the objects are the components edge ageing
+    leaves.
+    ``gap_mm``: the cross-check — the points joined within this distance are clustered, and
+    the agreement of those clusters with the objects is reported (``cross_check``).
+    ``min_points``: an object of fewer points is noise (an outlier voxel, say); its nodes get
     cluster -1 and it is no obstacle. ``covered_mm``: a point this near the mesh is covered
     (:class:`~modeling.model_error.ModelError`'s coverage; one voxel).
     """
@@ -190,9 +221,10 @@ def model_obstacles(
     winners = np.zeros(len(gng.nodes_), dtype=bool)
     winners[nearest] = True
     edges = gng.edges_
-    if gap_mm is not None:
-        surface = _surface_of_nodes(points, nearest, len(gng.nodes_), gap_mm)
-        edges = edges[surface[edges[:, 0]] == surface[edges[:, 1]]]
+    if free_space is not None:
+        measured = points if measured_mm is None else measured_mm
+        evidence = SpaceEvidence(free_space, cKDTree(measured), clearance_mm)
+        edges = object_edges(gng.nodes_, edges, winners, evidence)
     edges, triangles = complete_faces(gng.nodes_, edges, winners)
     cluster = _without_small(
         model_graph(len(gng.nodes_), edges, winners).cluster, nearest, min_points
@@ -216,23 +248,30 @@ def model_obstacles(
             describe_obstacles(points, node_of_point, cluster[winners], tolerance_mm=covered_mm)
         ),
         error=modelling_error(points, nodes, triangles, node_of_point, covered_mm=covered_mm),
+        cross_check=None
+        if gap_mm is None
+        else _cross_check(points, cluster[nearest], gap_mm, min_points),
     )
 
 
-def _surface_of_nodes(
-    points: np.ndarray, nearest: np.ndarray, n_nodes: int, gap_mm: float
-) -> np.ndarray:
-    """(n_nodes,) the surface (connected component of the points joined within ``gap_mm``)
-    most of each node's points lie on, -1 for a node that wins none; ties go to the lowest."""
+def _cross_check(
+    points: np.ndarray, cluster_of_point: np.ndarray, gap_mm: float, min_points: int
+) -> CrossCheck:
+    """The points' clusters (joined within ``gap_mm``; fewer than ``min_points`` are noise)
+    against the objects ``cluster_of_point`` (N,), -1 for noise."""
     pairs = cKDTree(points).query_pairs(gap_mm, output_type="ndarray")
     adjacency = coo_matrix(
         (np.ones(len(pairs), dtype=np.int8), (pairs[:, 0], pairs[:, 1])),
         shape=(len(points), len(points)),
     )
-    n_surfaces, surface_of_point = connected_components(adjacency, directed=False)
-    votes = np.zeros((n_nodes, n_surfaces), dtype=np.int64)
-    np.add.at(votes, (nearest, surface_of_point), 1)
-    return np.where(votes.any(axis=1), votes.argmax(axis=1), -1)
+    _, label = connected_components(adjacency, directed=False)
+    sizes = np.bincount(label)
+    label = np.where(sizes[label] >= min_points, label, -1)
+    return CrossCheck(
+        gap_mm=gap_mm,
+        point_clusters=int(np.count_nonzero(sizes >= min_points)),
+        adjusted_rand_index=float(adjusted_rand_score(label, cluster_of_point)),
+    )
 
 
 def _without_small(cluster: np.ndarray, nearest: np.ndarray, min_points: int) -> np.ndarray:

@@ -14,11 +14,20 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
         help="model the obstacles in a voxel PLY file at several node counts",
         description="Take the voxels of VOXELS.ply (as triangulate writes it), subtract the "
         "CAD of SCENE.yaml, and model the obstacle voxels with GNG at each node count: writes "
-        "model-N.ply, one mesh per obstacle, errors.md and report.yaml into DIR.",
+        "model-N.ply, one mesh per obstacle, errors.md and report.yaml into DIR. GNG edges "
+        "through the space the cameras saw empty are cut: that space is read from "
+        "free-space.ply beside VOXELS.ply (triangulate and replay write it) or --free-space.",
     )
     parser.add_argument("voxels", type=Path, metavar="VOXELS.ply", help="the voxels")
     parser.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
     parser.add_argument("--config", type=Path, metavar="CONFIG.yaml", help="stage parameters")
+    parser.add_argument(
+        "--free-space",
+        type=Path,
+        metavar="FREE.ply",
+        help="the voxels camera rays crossed (default: free-space.ply beside VOXELS.ply, "
+        "when there is one)",
+    )
     parser.add_argument(
         "--voxel-mm", type=voxel_size_mm, default=10.0, help="voxel size, mm (default 10)"
     )
@@ -37,6 +46,7 @@ def run(args: argparse.Namespace) -> int:
         replay_config(args),
         cad_scene=args.cad,
         voxel_mm=args.voxel_mm,
+        free_space=args.free_space,
         progress=ProgressBar("models", quiet=args.quiet),
     )
     if not args.quiet:

@@ -11,9 +11,10 @@ run::
                      null: the session's own truth/scene.yaml), threshold_voxels
     density:         neighbours (m, the points of each plane fit), floor (× the mean density)
     gng:             the GrowingNeuralGas parameters but max_nodes and random_state
-    model:           nodes (the node counts to model), seed, gap_voxels (GNG edges across gaps
-                     wider than this are cut), min_obstacle_area_mm2 (smaller
-                     clusters are noise)
+    model:           nodes (the node counts to model), seed, clearance_voxels (GNG edges
+                     through empty space farther than this from the data are cut), gap_voxels
+                     (the cross-check's point clustering), min_obstacle_area_mm2 (smaller
+                     objects are noise)
     pictures:        renderer (auto | open3d | matplotlib | none, which draws none)
 
 Every key is checked: an unknown key, a value of the wrong type or one a stage refuses is an
@@ -100,7 +101,14 @@ class DensitySettings:
 class ModelSettings:
     nodes: tuple[int, ...] = (250,)
     seed: int = 0
-    # Voxels closer than this are one surface; a GNG edge between two surfaces is cut.
+    # A GNG edge through voxels the camera rays crossed, at a point farther than this from
+    # every measured voxel, spans empty space and is cut (modeling.graph_objects). Rays graze
+    # surfaces through the voxels next to them: on the Fig. 10 session at 50…250 nodes, 8
+    # seeds, 1.25 voxels splits an obstacle on 3 of the 40 models and 2.0 joins the two on 2;
+    # 1.5 gives two objects on all 40, and the PCL mug and carton one each.
+    clearance_voxels: float = 1.5
+    # The cross-check: voxels closer than this are one cluster of points, compared with the
+    # GNG's objects in the report (adjusted Rand index).
     gap_voxels: float = 2.5
     # A cluster whose voxels cover less than this (mm², voxels × voxel area) is noise: five
     # 10 mm voxels, a patch of about 2 × 2 cm, is the smallest thing reported as an obstacle.
@@ -111,6 +119,8 @@ class ModelSettings:
             raise ValueError(f"nodes must be node counts of at least 2, got {list(self.nodes)}")
         if self.gap_voxels <= 0:
             raise ValueError(f"gap_voxels must be positive, got {self.gap_voxels}")
+        if self.clearance_voxels <= 0:
+            raise ValueError(f"clearance_voxels must be positive, got {self.clearance_voxels}")
         if self.min_obstacle_area_mm2 < 0:
             raise ValueError(
                 f"min_obstacle_area_mm2 must be non-negative, got {self.min_obstacle_area_mm2}"

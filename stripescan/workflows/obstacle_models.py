@@ -2,7 +2,8 @@
 
 Voxels (their centroids, world frame, mm) → CAD subtraction (obstacle voxels are those farther
 than ``cad.threshold_voxels`` voxels from every CAD surface) → the plane-fit density of the
-obstacle voxels → a GNG model per requested node count → its meshes. The library does the
+obstacle voxels → a GNG model per requested node count, its edges tested against the space the
+cameras saw empty (``free-space.ply``) → its meshes. The library does the
 work (``modeling``); this runs it with a replay configuration, times it and reports on it.
 """
 
@@ -36,6 +37,7 @@ from stripescan.modeling.planning_scene import (
 )
 from stripescan.modeling.volumes import obstacle_volumes
 from stripescan.report.replay_report import error_table, modelling_report
+from stripescan.triangulation.free_space import FREE_SPACE_PLY, FreeSpace, read_free_space_ply
 from stripescan.triangulation.ply import read_ply_fields
 from stripescan.utils.atomic_files import write_text_atomic
 from stripescan.utils.yaml_text import write_yaml
@@ -90,11 +92,13 @@ def model_voxels(
     config: ReplayConfig,
     *,
     voxel_mm: float,
+    free_space: FreeSpace | None = None,
     progress: Callable[[int, int], None] | None = None,
 ) -> Modelling:
     """Run the modelling stages on voxel points (M, 3) mm of ``voxel_mm`` voxels; ``cad`` None
-    takes every voxel as an obstacle voxel. ``progress`` is called with (done, total) node
-    counts."""
+    takes every voxel as an obstacle voxel; ``free_space`` the voxels the cameras saw empty
+    (None: the objects are what edge ageing leaves). ``progress`` is called with (done, total)
+    node counts."""
     points = np.asarray(points_mm, dtype=np.float64).reshape(-1, 3)
     seconds: dict[str, float] = {}
     notes: list[str] = []
@@ -122,13 +126,18 @@ def model_voxels(
             f"obstacle ({min_points} voxels); the measurement holds nothing the CAD lacks"
         )
 
+    if free_space is None and not nothing:
+        notes.append(
+            "no free-space evidence: the objects are the components GNG's edge ageing leaves, "
+            "no edge tested against empty space"
+        )
     runs = []
-    gap_mm = config.model.gap_voxels * voxel_mm
+    evidence = _Evidence(free_space, points, voxel_mm, min_points)
     for done, n_nodes in enumerate(config.model.nodes, start=1):
         if nothing:
             runs.append(ModelRun(n_nodes, None, 0.0, "no obstacles to model"))
         else:
-            runs.append(_run(obstacles, density, n_nodes, config, min_points, gap_mm, voxel_mm))
+            runs.append(_run(obstacles, density, n_nodes, config, evidence))
         if progress is not None:
             progress(done, len(config.model.nodes))
     seconds["gng"] = sum(run.seconds for run in runs)
@@ -140,14 +149,23 @@ def model_voxels(
     )
 
 
+@dataclass(frozen=True, eq=False)
+class _Evidence:
+    """What every node count's model is tested against: the free space and every measured
+    voxel (CAD's included, mm), with the voxel size (mm) and the smallest obstacle (voxels)."""
+
+    free_space: FreeSpace | None
+    measured_mm: np.ndarray
+    voxel_mm: float
+    min_points: int
+
+
 def _run(
     points: np.ndarray,
     density: np.ndarray,
     n_nodes: int,
     config: ReplayConfig,
-    min_points: int,
-    gap_mm: float,
-    voxel_mm: float,
+    evidence: _Evidence,
 ) -> ModelRun:
     if len(points) < n_nodes:
         note = (
@@ -162,9 +180,12 @@ def _run(
         density=density,
         random_state=config.model.seed,
         gng_params=config.gng,
-        gap_mm=gap_mm,
-        min_points=min_points,
-        covered_mm=voxel_mm,  # a voxel within one voxel of the mesh is covered
+        free_space=evidence.free_space,
+        measured_mm=evidence.measured_mm,
+        clearance_mm=config.model.clearance_voxels * evidence.voxel_mm,
+        gap_mm=config.model.gap_voxels * evidence.voxel_mm,
+        min_points=evidence.min_points,
+        covered_mm=evidence.voxel_mm,  # a voxel within one voxel of the mesh is covered
     )
     return ModelRun(n_nodes, model, time.perf_counter() - started)
 
@@ -229,20 +250,33 @@ def model_voxel_file(
     *,
     cad_scene: str | Path | None = None,
     voxel_mm: float,
+    free_space: str | Path | None = None,
     progress: Callable[[int, int], None] | None = None,
 ) -> Modelling:
     """The modelling stages on the voxels of a PLY file (as ``stripescan triangulate`` writes
-    it) of ``voxel_mm`` voxels, the CAD of ``cad_scene`` subtracted, into the folder ``out``:
-    the meshes of :func:`write_models`, ``errors.md`` and ``report.yaml``, written whole
-    (``output_folder``); an earlier result of the same file is replaced, anything else refused.
+    it) of ``voxel_mm`` voxels, the CAD of ``cad_scene`` subtracted, the GNG's edges tested
+    against the free space of the PLY file ``free_space`` (default: ``free-space.ply`` beside
+    the voxels, when there is one), into the folder ``out``: the meshes of
+    :func:`write_models`, ``errors.md`` and ``report.yaml``, written whole (``output_folder``);
+    an earlier result of the same files is replaced, anything else refused.
     """
     voxels_path = Path(voxels_path)
     points, _ = read_ply_fields(voxels_path)
+    beside = voxels_path.with_name(FREE_SPACE_PLY)
+    free_path = Path(free_space) if free_space is not None else beside if beside.is_file() else None
+    free = None if free_path is None else read_free_space_ply(free_path, voxel_mm)
     cad = None if cad_scene is None else load_cad(cad_scene)
-    modelling = model_voxels(points, cad, config, voxel_mm=voxel_mm, progress=progress)
-    report = {"voxels": str(voxels_path), "cad": None if cad_scene is None else str(cad_scene)}
+    modelling = model_voxels(
+        points, cad, config, voxel_mm=voxel_mm, free_space=free, progress=progress
+    )
+    report = {
+        "voxels": str(voxels_path),
+        "free_space": None if free_path is None else str(free_path),
+        "cad": None if cad_scene is None else str(cad_scene),
+    }
     report.update(modelling_report(modelling))
-    fingerprint = hashlib.sha256(voxels_path.read_bytes()).hexdigest()[:16]
+    inputs = voxels_path.read_bytes() + (b"" if free_path is None else free_path.read_bytes())
+    fingerprint = hashlib.sha256(inputs).hexdigest()[:16]
     report["session"] = {"fingerprint": fingerprint}
     with staged_output(out, fingerprint) as folder:
         report["files"] = write_models(folder, modelling)

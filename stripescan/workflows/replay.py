@@ -111,15 +111,23 @@ def replay(
     problems += triangulation_problems(triangulation, config.triangulation)
 
     voxel_mm = config.triangulation.lattice.voxel_mm
+    started = time.perf_counter()
+    free_space = triangulation.free_space()
+    carved = time.perf_counter() - started
     modelling = model_voxels(
-        voxels.centroid_mm, cad, config, voxel_mm=voxel_mm, progress=progress("models")
+        voxels.centroid_mm,
+        cad,
+        config,
+        voxel_mm=voxel_mm,
+        free_space=free_space,
+        progress=progress("models"),
     )
     log(_modelling_line(modelling, scene))
     problems += modelling.problems
 
     with staged_output(out, fingerprint) as folder:
         started = time.perf_counter()
-        files = write_clouds(folder, triangulation, voxels)
+        files = write_clouds(folder, triangulation, voxels, free_space)
         files.update(_write_obstacles(folder, voxels, modelling))
         files["models"] = write_models(folder, modelling)
         written = time.perf_counter() - started
@@ -133,6 +141,7 @@ def replay(
         )
         report["files"] = files
         report["pictures"] = shown
+        report["stages"]["free_space"] = {"seconds": carved}
         report["stages"]["output"] = {"seconds": written}
         report["stages"]["pictures"] = {"seconds": drawn}
         write_yaml(folder / REPORT_YAML, report)

@@ -27,6 +27,7 @@ from stripescan.drivers.session.session_format import (
     format_error,
 )
 from stripescan.triangulation.consistency import CONTRADICTED, cross_check
+from stripescan.triangulation.free_space import FREE_SPACE_PLY, FreeSpace, write_free_space_ply
 from stripescan.triangulation.ply import write_points_ply, write_voxels_ply
 from stripescan.triangulation.rig_stripes import RigStripes
 from stripescan.triangulation.stripes import REJECT_NAMES
@@ -41,7 +42,8 @@ VOXELS_PLY = "voxels.ply"
 class StripePoints:
     """World points (N, 3) in mm with, per point, the camera index in the rig, the laser id,
     the sweep, the frame's seq and the scan line (image row for vertical stripes) it came
-    from, and its centre (px) along that line."""
+    from, its centre (px) along that line, and ``origin_mm`` (N, 3) the centre of the camera
+    that saw it (world, mm): the ray between the two crossed empty space."""
 
     points_mm: np.ndarray
     camera: np.ndarray
@@ -50,6 +52,7 @@ class StripePoints:
     seq: np.ndarray
     line: np.ndarray
     centre_px: np.ndarray
+    origin_mm: np.ndarray
 
     def __len__(self) -> int:
         return len(self.points_mm)
@@ -57,8 +60,9 @@ class StripePoints:
     @classmethod
     def concatenate(cls, parts: list[StripePoints]) -> StripePoints:
         if not parts:
-            return cls(np.empty((0, 3)), *[np.empty(0, dtype=np.int64)] * 5, np.empty(0))
-        names = ("points_mm", "camera", "laser", "sweep", "seq", "line", "centre_px")
+            integers = [np.empty(0, dtype=np.int64)] * 5
+            return cls(np.empty((0, 3)), *integers, np.empty(0), np.empty((0, 3)))
+        names = ("points_mm", "camera", "laser", "sweep", "seq", "line", "centre_px", "origin_mm")
         return cls(*(np.concatenate([getattr(p, n) for p in parts]) for n in names))
 
 
@@ -87,6 +91,11 @@ class Triangulation:
     seconds: float
     gaps: tuple[FrameGap, ...] = ()
     clipped: int = 0
+
+    def free_space(self) -> FreeSpace:
+        """The voxels of the grid's lattice that the rays from each point's camera to the
+        point crossed (every point, inside the bounds or not: the light crossed that space)."""
+        return FreeSpace.carve(self.points.origin_mm, self.points.points_mm, self.grid.lattice)
 
 
 def session_calibration(reader: SessionReader) -> RigCalibration:
@@ -257,6 +266,7 @@ def _sweep_points(
                 rejected["contradicted by the other camera"] += int(np.count_nonzero(~keep[index]))
         for (k, frame, points, lines, centres), mask in zip(seen, keep, strict=True):
             T_world_sensor = frame.T_world_flange @ rig.T_flange_sensor
+            camera_centre = (T_world_sensor @ rig.T_sensor_cam[k])[:3, 3]
             n = int(np.count_nonzero(mask))
             parts.append(
                 StripePoints(
@@ -267,6 +277,7 @@ def _sweep_points(
                     seq=np.full(n, frame.seq),
                     line=lines[mask],
                     centre_px=centres[mask],
+                    origin_mm=np.tile(camera_centre, (n, 1)),
                 )
             )
     return parts, clipped
@@ -301,10 +312,14 @@ def triangulation_problems(
     return []
 
 
-def write_clouds(folder: Path, triangulation: Triangulation, voxels: Voxels) -> dict[str, str]:
-    """``points.ply`` (camera, laser and sweep per point) and ``voxels.ply`` (hits, i, j, k per
-    voxel, at its centroid) into ``folder``, each when it has a point to hold (Open3D writes no
-    empty cloud); returns what was written, "points" and "voxels" -> file name."""
+def write_clouds(
+    folder: Path, triangulation: Triangulation, voxels: Voxels, free_space: FreeSpace
+) -> dict[str, str]:
+    """``points.ply`` (camera, laser and sweep per point), ``voxels.ply`` (hits, i, j, k per
+    voxel, at its centroid) and ``free-space.ply`` (i, j, k and the rays that crossed it, per
+    crossed voxel, at its centre) into ``folder``, each when it has a point to hold (Open3D
+    writes no empty cloud); returns what was written, "points", "voxels" and "free_space" ->
+    file name."""
     files = {}
     points = triangulation.points
     if len(points):
@@ -314,6 +329,8 @@ def write_clouds(folder: Path, triangulation: Triangulation, voxels: Voxels) -> 
     if len(voxels):
         write_voxels_ply(folder / VOXELS_PLY, voxels)
         files["voxels"] = VOXELS_PLY
+    if write_free_space_ply(folder / FREE_SPACE_PLY, free_space):
+        files["free_space"] = FREE_SPACE_PLY
     return files
 
 
@@ -330,10 +347,12 @@ def triangulate_into(
     missing; see :func:`write_clouds`), the voxels those of ``min_hits`` hits or more. Existing
     clouds there are refused (FileExistsError, before any work) unless ``force``."""
     out = Path(out)
-    existing = [str(out / name) for name in (POINTS_PLY, VOXELS_PLY) if (out / name).exists()]
+    names = (POINTS_PLY, VOXELS_PLY, FREE_SPACE_PLY)
+    existing = [str(out / name) for name in names if (out / name).exists()]
     if existing and not force:
         raise FileExistsError(f"{', '.join(existing)} exist (give --force to replace)")
     triangulation = triangulate_session(session, settings, progress=progress)
     voxels = triangulation.grid.voxels(min_hits=min_hits)
     out.mkdir(parents=True, exist_ok=True)
-    return triangulation, voxels, write_clouds(out, triangulation, voxels)
+    files = write_clouds(out, triangulation, voxels, triangulation.free_space())
+    return triangulation, voxels, files
