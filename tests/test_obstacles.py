@@ -8,6 +8,8 @@ import yaml
 from scipy.spatial.transform import Rotation
 
 from stripescan.modeling.obstacles import describe_obstacles, model_obstacles
+from stripescan.triangulation.free_space import FreeSpace
+from stripescan.triangulation.voxels import Lattice
 from tests.helpers.point_sets import cube_surface
 
 
@@ -96,19 +98,56 @@ def test_two_separated_cubes_are_modelled_as_two_obstacles():
     assert report["n_nodes"] == 100 and len(report["obstacles"]) == 2
 
 
-def test_an_edge_across_a_gap_is_cut_when_the_nodes_are_coarser_than_the_gap():
-    """Two 100 mm cubes 30 mm apart, 30 nodes (~60 mm apart): GNG links the cubes across the
-    gap, and one cluster comes out; with the gap known (15 mm) the link is cut: two clusters,
-    the points split as their nearest nodes are (a few near the gap go across)."""
-    left = cube_surface(3000, corner_mm=(0.0, 0.0, 0.0), seed=0)
-    right = cube_surface(3000, corner_mm=(130.0, 0.0, 0.0), seed=1)
-    points = np.vstack([left, right])
-    for seed in range(3):
-        assert len(model_obstacles(points, 30, random_state=seed).obstacles) == 1
-        model = model_obstacles(points, 30, random_state=seed, gap_mm=15.0)
-        assert len(model.obstacles) == 2
-        assert np.mean(model.cluster_of_point[:3000] == model.cluster_of_point[0]) > 0.9
-        assert np.mean(model.cluster_of_point[3000:] != model.cluster_of_point[0]) > 0.9
+def _two_cubes_seen_from_above(gap_mm: float, into_the_gap: bool):
+    """Two 100 mm cubes ``gap_mm`` apart along x, seen by a camera 1 m above the gap: the rays
+    to the cubes' tops and, when ``into_the_gap``, to a floor 200 mm below them where it shows
+    around and between them; the cubes' points, every measured point and the free space."""
+    cubes = np.vstack([
+        cube_surface(3000, corner_mm=(0.0, 0.0, 0.0), seed=0),
+        cube_surface(3000, corner_mm=(100.0 + gap_mm, 0.0, 0.0), seed=1),
+    ])  # fmt: skip
+    x, y = np.meshgrid(np.arange(-99.0, 300.0 + gap_mm, 4.0), np.arange(-99.0, 200.0, 4.0))
+    floor = np.column_stack([x.ravel(), y.ravel(), np.full(x.size, -200.0)])
+    camera = np.array([100.0 + gap_mm / 2, 50.0, 1100.0])
+    # The floor shows where the ray to it passes beside the cubes (their shadow left out).
+    at_top = camera + (floor - camera) * ((camera[2] - 100.0) / (camera[2] + 200.0))
+    hidden = (
+        (at_top[:, 1] > 0)
+        & (at_top[:, 1] < 100)
+        & (at_top[:, 0] > 0)
+        & ((at_top[:, 0] < 100) | ((at_top[:, 0] > 100 + gap_mm) & (at_top[:, 0] < 200 + gap_mm)))
+    )
+    tops = cubes[np.isclose(cubes[:, 2], 100.0)]
+    seen = np.vstack([tops, floor[~hidden]]) if into_the_gap else tops
+    free = FreeSpace.carve(np.tile(camera, (len(seen), 1)), seen, Lattice(10.0))
+    return cubes, np.vstack([cubes, floor[~hidden]]), free
+
+
+def test_an_edge_across_space_seen_empty_is_cut_and_one_across_space_unseen_is_not():
+    """30 nodes (about 60 mm apart) link two cubes 40 mm apart: one object. With the rays
+    that crossed the gap to the floor below, the links are cut: two objects, each of its own
+    cube's points. With rays to the tops only, the gap was never seen: still one object."""
+    for seed in range(5):
+        cubes, measured, free = _two_cubes_seen_from_above(40.0, into_the_gap=True)
+        assert len(model_obstacles(cubes, 30, random_state=seed).obstacles) == 1
+        model = model_obstacles(cubes, 30, random_state=seed, free_space=free, measured_mm=measured)
+        assert len(model.obstacles) == 2, seed
+        assert np.all(model.cluster_of_point[:3000] == model.cluster_of_point[0])
+        assert np.all(model.cluster_of_point[3000:] != model.cluster_of_point[0])
+        _, measured, unseen = _two_cubes_seen_from_above(40.0, into_the_gap=False)
+        model = model_obstacles(
+            cubes, 30, random_state=seed, free_space=unseen, measured_mm=measured
+        )
+        assert len(model.obstacles) == 1, seed
+
+
+def test_the_point_clusters_cross_check_the_objects():
+    cubes, measured, free = _two_cubes_seen_from_above(40.0, into_the_gap=True)
+    joined = model_obstacles(cubes, 30, gap_mm=15.0).cross_check
+    assert joined.point_clusters == 2 and joined.adjusted_rand_index == pytest.approx(0.0)
+    apart = model_obstacles(cubes, 30, gap_mm=15.0, free_space=free, measured_mm=measured)
+    assert apart.cross_check.adjusted_rand_index == pytest.approx(1.0)
+    assert apart.as_dict()["cross_check"]["point_clusters"] == 2
 
 
 def test_a_cluster_of_fewer_points_than_min_points_is_noise():
@@ -116,9 +155,9 @@ def test_a_cluster_of_fewer_points_than_min_points_is_noise():
     points = np.vstack(
         [cube, [[500.0, 500.0, 500.0], [501.0, 500.0, 500.0], [500.0, 502.0, 500.0]]]
     )
-    kept = model_obstacles(points, 30, gap_mm=15.0)
+    kept = model_obstacles(points, 30)
     assert len(kept.obstacles) == 2
-    model = model_obstacles(points, 30, gap_mm=15.0, min_points=5)
+    model = model_obstacles(points, 30, min_points=5)
     assert [o.n_points for o in model.obstacles] == [3000]
     assert np.all(model.cluster_of_point[-3:] == -1) and np.all(model.cluster_of_point[:-3] == 0)
     assert np.count_nonzero(model.cluster < 0) >= 1

@@ -4,13 +4,16 @@ models ~3,200 voxels with 50-250 nodes; these are ~2,500 and ~1,000 voxels)."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 
 import pytest
 
 from stripescan.config.replay_config import ModelSettings, ReplayConfig
+from stripescan.modeling.density import plane_fit_density
+from stripescan.modeling.obstacles import model_obstacles
 from stripescan.workflows.obstacle_models import model_voxels
-from tests.helpers.pcl_clouds import PCL, VOXEL_MM, milk_voxels, mug_voxels
+from tests.helpers.pcl_clouds import PCL, VOXEL_MM, milk_seen, milk_voxels, mug_seen, mug_voxels
 
 pytestmark = pytest.mark.skipif(not PCL.is_dir(), reason=f"needs the PCL clouds in {PCL}")
 
@@ -30,6 +33,31 @@ def test_a_real_object_is_one_obstacle(cloud, nodes):
         assert run.model.error.paper_mean_mm < 4.0
         assert run.model.error.strict_mean_mm < 8.0
         assert run.model.error.coverage > 0.65
+
+
+@pytest.mark.parametrize("seen", [milk_seen, mug_seen])
+@pytest.mark.parametrize("nodes", [50, 100, 150, 200, 250])
+def test_a_real_object_stays_one_object_from_the_graph_alone(seen, nodes):
+    """The objects are the GNG's components, its edges tested against the space the camera
+    (at the origin) saw empty. Measured on 8 seeds: one object at every node count for both;
+    without the seam joins the mug's handle comes apart at 200 and 250 nodes (seeds 0 and 3)."""
+    cloud = seen()
+    settings = ModelSettings()
+    density = plane_fit_density(cloud.voxels)
+    for seed in range(4):
+        model = model_obstacles(
+            cloud.voxels,
+            nodes,
+            density=density,
+            random_state=seed,
+            free_space=cloud.free_space,
+            measured_mm=cloud.measured,
+            clearance_mm=settings.clearance_voxels * VOXEL_MM,
+            min_points=math.ceil(settings.min_obstacle_area_mm2 / VOXEL_MM**2),
+            covered_mm=VOXEL_MM,
+        )
+        assert len(model.obstacles) == 1, seed
+        assert model.obstacles[0].n_points > 0.95 * len(cloud.voxels), seed
 
 
 def test_the_mug_is_a_cylinder_of_pcls_radius():

@@ -14,8 +14,10 @@ import yaml
 from stripescan.cli import main
 from stripescan.config.replay_config import ModelSettings, PictureSettings, ReplayConfig
 from stripescan.drivers.session import SessionReader
-from stripescan.report.pictures import PAPER_ERROR_MM
+from stripescan.report.pictures import PAPER_ERROR_MM, PAPER_NODES
+from stripescan.triangulation.free_space import FREE_SPACE_PLY, read_free_space_ply
 from stripescan.triangulation.ply import read_ply_fields
+from stripescan.workflows.obstacle_models import load_cad, model_voxels
 from stripescan.workflows.replay import replay
 from tests.conftest import SESSIONS
 from tests.helpers.reports import without_times
@@ -268,6 +270,23 @@ def test_the_model_command_models_a_voxel_file(fig10_replay, tmp_path, capsys):
     assert without_times(report["models"]) == without_times(fig10_replay.report["models"])
     for name in ("model-50.ply", "model-250-obstacle-001.ply", "errors.md"):
         assert (out / name).is_file()
+
+
+def test_the_graph_alone_finds_the_two_obstacles_on_every_seed(fig10_replay):
+    """The objects are the GNG's components once the edges through the space the cameras saw
+    empty are cut (free-space.ply): two at every node count of the paper's on 8 of 8 seeds,
+    and the point clustering agrees (adjusted Rand index 0.999-1.0 measured)."""
+    out = fig10_replay.out
+    voxels, _ = read_ply_fields(out / "voxels.ply")
+    free = read_free_space_ply(out / FREE_SPACE_PLY, 10.0)
+    assert fig10_replay.report["files"]["free_space"] == FREE_SPACE_PLY
+    cad = load_cad(FIG10 / "truth" / "scene.yaml")
+    for seed in range(8):
+        config = ReplayConfig(model=ModelSettings(nodes=PAPER_NODES, seed=seed))
+        modelling = model_voxels(voxels, cad, config, voxel_mm=10.0, free_space=free)
+        for run in modelling.runs:
+            assert len(run.model.obstacles) == 2, (seed, run.n_nodes)
+            assert run.model.cross_check.adjusted_rand_index > 0.99, (seed, run.n_nodes)
 
 
 def test_the_obstacles_posture_and_size_come_from_fitted_primitives(fig10_replay):

@@ -3,15 +3,29 @@ carton alone, and the mug on its table with the table plane taken away, as voxel
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import open3d as o3d
 
 from stripescan.calibration.laser_planes import fit_plane
+from stripescan.triangulation.free_space import FreeSpace
 from stripescan.triangulation.voxels import Lattice, VoxelGrid
 from tests.conftest import SHARED_DATA
 
 PCL = SHARED_DATA / "pcl_clouds"
 VOXEL_MM = 5.0  # a carton and a mug are small: 10 mm voxels leave the mug ~250 voxels
+
+
+@dataclass(frozen=True, eq=False)
+class SeenCloud:
+    """An object's voxel centroids ``voxels`` (N, 3), those of everything the camera measured
+    ``measured`` (M, 3), mm in the camera's frame, and the ``free_space`` its rays crossed
+    from the camera at the origin to each measured point."""
+
+    voxels: np.ndarray
+    measured: np.ndarray
+    free_space: FreeSpace
 
 
 def milk_voxels() -> np.ndarray:
@@ -23,11 +37,33 @@ def mug_voxels() -> np.ndarray:
     """The mug's voxel centroids (M, 3), mm: PCL's cylinder tutorial keeps z in [0, 1.5] m,
     then the table plane (RANSAC, 10 mm) is taken away and what stands up to 300 mm above the
     table on the camera's side is kept."""
+    scene, mug = _mug_scene()
+    return _voxels(scene[mug])
+
+
+def milk_seen() -> SeenCloud:
+    """The milk carton as the Kinect saw it (the cloud holds the carton alone)."""
+    points = _read_pcd(PCL / "milk.pcd")
+    return SeenCloud(_voxels(points), _voxels(points), _free_space(points))
+
+
+def mug_seen() -> SeenCloud:
+    """The mug among the table scene as the camera saw it."""
+    scene, mug = _mug_scene()
+    return SeenCloud(_voxels(scene[mug]), _voxels(scene), _free_space(scene))
+
+
+def _mug_scene() -> tuple[np.ndarray, np.ndarray]:
+    """The scene's points within 1.5 m (mm) and which of them are the mug's."""
     scene = _read_pcd(PCL / "table_scene_mug_stereo_textured.pcd")
     scene = scene[(scene[:, 2] >= 0) & (scene[:, 2] <= 1500)]
     normal, offset, table = fit_plane(scene, threshold_mm=10.0, iterations=300, seed=0)
     height = -np.sign(offset) * (scene @ normal - offset)  # the camera, at 0, sees the top
-    return _voxels(scene[~table & (height > 0) & (height < 300)])
+    return scene, ~table & (height > 0) & (height < 300)
+
+
+def _free_space(points: np.ndarray) -> FreeSpace:
+    return FreeSpace.carve(np.zeros_like(points), points, Lattice(VOXEL_MM))
 
 
 def _voxels(points: np.ndarray) -> np.ndarray:
