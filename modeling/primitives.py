@@ -3,7 +3,8 @@ best: a box, a cylinder or a plane, each found by RANSAC and refined by least sq
 
 Positions in mm, in the frame of the points (world, after CAD subtraction). A scan sees one
 side of an obstacle, so every fit is of the visible surface: a box's faces (up to three, found
-one by one by Open3D's RANSAC plane segmentation, refined by least squares on their inliers and
+one by one by RANSAC plane segmentation (numpy, seeded: Open3D's segment_plane gives other
+planes in another process for the same seed), refined by least squares on their inliers and
 made orthogonal), a cylinder's side and cap (its axis the direction the side's normals are
 perpendicular to, by RANSAC over pairs of normals, then the whole cylinder refined by
 scipy.optimize.least_squares with a robust loss), or one plane. The residual of each is the RMS
@@ -26,6 +27,8 @@ _PERPENDICULAR = 0.2  # |cos| below which a normal is taken as perpendicular to 
 _PARALLEL = 0.98  # |cos| above which a normal is taken as parallel to it
 _MIN_FACE_SHARE = 0.1  # of the points: a smaller plane is no face of a box
 _TRIM_PERCENT = 0.5
+_RANSAC_TRIALS = 1000  # planes tried per face, as many as Open3D's segment_plane was given
+_RANSAC_CHUNK = 64  # trials scored at once: (points × 64) distances in memory
 
 
 @dataclass(frozen=True, eq=False)
@@ -209,12 +212,27 @@ def _normals(points: np.ndarray) -> np.ndarray:
 def _ransac_plane(
     points: np.ndarray, tolerance_mm: float, seed: int
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The unit normal of the plane with most points within ``tolerance_mm`` (Open3D's RANSAC,
-    seeded) refined by least squares on those inliers, and the inliers' indices."""
-    o3d.utility.random.seed(seed)
-    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
-    _, inliers = cloud.segment_plane(tolerance_mm, 3, 1000)
-    inliers = np.asarray(inliers, dtype=np.int64)
+    """The unit normal of the plane with most points within ``tolerance_mm`` (RANSAC over
+    :data:`_RANSAC_TRIALS` triples of points drawn from ``seed``; the first of equal counts)
+    refined by least squares on those inliers, and the inliers' indices."""
+    rng = np.random.default_rng(seed)
+    triples = points[rng.integers(0, len(points), (_RANSAC_TRIALS, 3))]
+    normals = np.cross(triples[:, 1] - triples[:, 0], triples[:, 2] - triples[:, 0])
+    norms = np.linalg.norm(normals, axis=1)
+    # A repeated or collinear triple spans no plane: its normal is zero and it holds no point.
+    normals = np.divide(
+        normals, norms[:, None], out=np.zeros_like(normals), where=norms[:, None] > 0
+    )
+    counts = np.zeros(_RANSAC_TRIALS, dtype=np.int64)
+    for first in range(0, _RANSAC_TRIALS, _RANSAC_CHUNK):
+        trials = slice(first, first + _RANSAC_CHUNK)
+        offsets = np.einsum("kd,kd->k", normals[trials], triples[trials, 0])
+        distance = np.abs(points @ normals[trials].T - offsets)
+        counts[trials] = np.count_nonzero(distance <= tolerance_mm, axis=0)
+    counts[norms == 0] = 0
+    best = int(np.argmax(counts))
+    distance = np.abs((points - triples[best, 0]) @ normals[best])
+    inliers = np.flatnonzero(distance <= tolerance_mm)
     chosen = points[inliers]
     _, _, rows = np.linalg.svd(chosen - chosen.mean(axis=0), full_matrices=False)
     return rows[2], inliers

@@ -62,7 +62,7 @@ def test_a_real_object_stays_one_object_from_the_graph_alone(seen, nodes):
 
 def test_the_mug_is_a_cylinder_of_pcls_radius():
     """PCL's cylinder segmentation of this mug finds a radius of 39.6 mm; measured here 40.3
-    mm at 100 nodes, a cylinder residual of 9.3 mm (the handle) against 10.8 for a box."""
+    mm at 100 nodes, a cylinder residual of 9.4 mm (the handle) against 10.2 for a box."""
     config = replace(ReplayConfig(), model=replace(ModelSettings(), nodes=(100,)))
     (run,) = model_voxels(mug_voxels(), None, config, voxel_mm=VOXEL_MM).runs
     (mug,) = run.model.obstacles

@@ -291,7 +291,7 @@ def test_the_graph_alone_finds_the_two_obstacles_on_every_seed(fig10_replay):
 
 def test_the_obstacles_posture_and_size_come_from_fitted_primitives(fig10_replay):
     """The scene's cube (350 mm, yaw 25°) and cylinder (radius 150 mm, vertical). Measured at
-    50 and 250 nodes: yaw 25.09° and 25.06°, horizontal sides 347.6-348.6 mm (the lower part
+    50 and 250 nodes: yaw 24.89° and 25.04°, horizontal sides 347.8-348.5 mm (the lower part
     is hidden, so the height comes out 278 mm), box residual 1.9 and 1.6 mm; cylinder axis
     within 0.02° of vertical, radius 152.1 mm, residual 0.4 mm."""
     for model in fig10_replay.report["models"]:
