@@ -6,7 +6,8 @@ obstacle voxels modelled at 50 … 250 nodes with the default replay configurati
 seeds; each error measure (mm; the paper's measure to the patch's triangles, as the paper
 defines it, and the strict point-to-mesh distance, each beside the paper's figure) is the mean
 over the seeds with the standard deviation between seeds, and so are the coverage (the share of
-obstacle voxels within one voxel of the mesh) and the clusters found. The ablation runs the
+obstacle voxels within one voxel of the mesh) and the objects found, the GNG's components
+once its edges through the space the cameras saw empty are cut. The ablation runs the
 same voxels with uniform sampling and with the plane-fit density at several floors, over
 several seeds, and reports the mean point-to-mesh error and how often the two obstacles come
 out as two clusters. Real clouds (PCL's, ../shared/data): the milk carton, and the mug once
@@ -22,10 +23,11 @@ import numpy as np
 from benchmarks.figures import Figure
 from stripescan.config.replay_config import DensitySettings, ModelSettings, ReplayConfig
 from stripescan.report.pictures import PAPER_ERROR_MM, PAPER_NODES
+from stripescan.triangulation.free_space import FreeSpace
 from stripescan.workflows.obstacle_models import load_cad, model_voxels
 from stripescan.workflows.session_triangulation import triangulate_session
 from tests.conftest import SESSIONS
-from tests.helpers.pcl_clouds import PCL, VOXEL_MM, milk_voxels, mug_voxels
+from tests.helpers.pcl_clouds import PCL, milk_seen, model_seen, mug_seen
 
 FIG10 = SESSIONS / "fig10"
 UNIFORM = None  # the ablation's name for sampling every point alike
@@ -36,20 +38,22 @@ TABLE_SEEDS = range(8)
 
 
 def run() -> list[Figure]:
-    voxels = triangulate_session(FIG10).grid.voxels()
+    triangulation = triangulate_session(FIG10)
+    voxels, free = triangulation.grid.voxels().centroid_mm, triangulation.free_space()
     cad = load_cad(FIG10 / "truth" / "scene.yaml")
-    figures = _table_1(voxels.centroid_mm, cad)
-    figures += _ablation(voxels.centroid_mm, cad)
+    figures = _table_1(voxels, free, cad)
+    figures += _ablation(voxels, free, cad)
     if PCL.is_dir():
         figures += _real_clouds()
     return figures
 
 
-def _table_1(points: np.ndarray, cad) -> list[Figure]:
+def _table_1(points: np.ndarray, free: FreeSpace, cad) -> list[Figure]:
     runs = {}
     for seed in TABLE_SEEDS:
         model = replace(ModelSettings(), nodes=PAPER_NODES, seed=seed)
-        modelling = model_voxels(points, cad, replace(ReplayConfig(), model=model), voxel_mm=10.0)
+        config = replace(ReplayConfig(), model=model)
+        modelling = model_voxels(points, cad, config, voxel_mm=10.0, free_space=free)
         runs[seed] = modelling.runs
     obstacle_voxels = float(modelling.obstacle.sum())
     figures = [Figure("model_fig10_obstacle_voxels", obstacle_voxels, "voxels")]
@@ -83,7 +87,7 @@ def _table_1(points: np.ndarray, cad) -> list[Figure]:
     return figures
 
 
-def _ablation(points: np.ndarray, cad) -> list[Figure]:
+def _ablation(points: np.ndarray, free: FreeSpace, cad) -> list[Figure]:
     figures = []
     for floor in FLOORS:
         # A floor far above every raw density draws the points uniformly.
@@ -93,7 +97,7 @@ def _ablation(points: np.ndarray, cad) -> list[Figure]:
         for seed in ABLATION_SEEDS:
             model = ModelSettings(nodes=ABLATION_NODES, seed=seed)
             config = replace(ReplayConfig(), density=density, model=model)
-            for run in model_voxels(points, cad, config, voxel_mm=10.0).runs:
+            for run in model_voxels(points, cad, config, voxel_mm=10.0, free_space=free).runs:
                 errors.append(run.model.error.strict_mean_mm)
                 two.append(len(run.model.obstacles) == 2)
         figures += [
@@ -104,16 +108,21 @@ def _ablation(points: np.ndarray, cad) -> list[Figure]:
 
 
 def _real_clouds() -> list[Figure]:
+    """Each cloud at the paper's node counts over the Table's seeds, its edges tested against
+    the space the camera (at the cloud's origin) saw empty: the objects found, and the errors
+    of seed 0."""
     figures = []
-    for name, voxels in (("milk", milk_voxels()), ("mug", mug_voxels())):
-        config = replace(ReplayConfig(), model=replace(ModelSettings(), nodes=(50, 100, 250)))
-        modelling = model_voxels(voxels, None, config, voxel_mm=VOXEL_MM)
-        figures.append(Figure(f"model_{name}_voxels", float(len(voxels)), "voxels"))
-        for run in modelling.runs:
-            e = run.model.error
-            prefix = f"model_{name}_{run.n_nodes}"
+    for name, cloud in (("milk", milk_seen()), ("mug", mug_seen())):
+        figures.append(Figure(f"model_{name}_voxels", float(len(cloud.voxels)), "voxels"))
+        for n in PAPER_NODES:
+            models = [model_seen(cloud, n, seed) for seed in TABLE_SEEDS]
+            e = models[0].error
+            prefix = f"model_{name}_{n}"
+            whole = sum(len(model.obstacles) == 1 for model in models)
             figures += [
-                Figure(f"{prefix}_clusters", float(len(run.model.obstacles)), "clusters"),
+                Figure(
+                    f"{prefix}_seeds_with_one_object", float(whole), "seeds", higher_is_better=True
+                ),
                 Figure(f"{prefix}_paper_measure", e.paper_mean_mm, "mm"),
                 Figure(f"{prefix}_point_to_mesh", e.strict_mean_mm, "mm"),
                 Figure(f"{prefix}_quantisation", e.quantisation_mean_mm, "mm"),

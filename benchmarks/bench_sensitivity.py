@@ -23,6 +23,7 @@ from benchmarks.figures import Figure
 from stripescan.calibration.rig_calibration import RigCalibration
 from stripescan.config.replay_config import ModelSettings, ReplayConfig
 from stripescan.drivers.session import SessionReader
+from stripescan.triangulation.free_space import FreeSpace
 from stripescan.utils.transforms import matrix_to_pose, pose_to_matrix
 from stripescan.workflows.obstacle_models import load_cad, model_voxels
 from stripescan.workflows.session_triangulation import session_calibration, triangulate_session
@@ -41,8 +42,11 @@ def run() -> list[Figure]:
     reader = SessionReader(FIG10)
     rig = session_calibration(reader)
 
-    def figures(name: str, points: np.ndarray, baseline: dict | None) -> tuple[list, dict]:
-        measured = _measure(model_voxels(points, cad, config, voxel_mm=10.0))
+    def figures(
+        name: str, points: np.ndarray, free: FreeSpace, baseline: dict | None
+    ) -> tuple[list, dict]:
+        modelling = model_voxels(points, cad, config, voxel_mm=10.0, free_space=free)
+        measured = _measure(modelling)
         out = [
             Figure(f"sensitivity_{name}_{key}", value, unit, None if baseline is None
                    else baseline[key], higher)
@@ -50,18 +54,23 @@ def run() -> list[Figure]:
         ]  # fmt: skip
         return out, {key: value for key, (value, _, _) in measured.items()}
 
-    clean = triangulate_session(reader, rig=rig).grid.voxels().centroid_mm
-    found, baseline = figures("none", clean, None)
+    clean = triangulate_session(reader, rig=rig)
+    points, free = clean.grid.voxels().centroid_mm, clean.free_space()
+    found, baseline = figures("none", points, free, None)
     for mm, deg in POSE_NOISE:
-        noisy = _with_pose_noise(reader, mm, deg, seed=0)
-        points = triangulate_session(noisy, rig=rig).grid.voxels().centroid_mm
-        found += figures(f"pose_noise_{mm:g}mm_{deg:g}deg", points, baseline)[0]
+        noisy = triangulate_session(_with_pose_noise(reader, mm, deg, seed=0), rig=rig)
+        name = f"pose_noise_{mm:g}mm_{deg:g}deg"
+        found += figures(name, noisy.grid.voxels().centroid_mm, noisy.free_space(), baseline)[0]
     for mm, deg in HAND_EYE:
-        moved = _hand_eye_error(rig, mm, deg)
-        points = triangulate_session(reader, rig=moved).grid.voxels().centroid_mm
-        found += figures(f"hand_eye_{mm:g}mm_{deg:g}deg", points, baseline)[0]
+        moved = triangulate_session(reader, rig=_hand_eye_error(rig, mm, deg))
+        name = f"hand_eye_{mm:g}mm_{deg:g}deg"
+        found += figures(name, moved.grid.voxels().centroid_mm, moved.free_space(), baseline)[0]
     for mm in REGISTRATION_MM:
-        found += figures(f"registration_{mm:g}mm", clean + [mm, 0.0, 0.0], baseline)[0]
+        # The whole measurement, free space included, offset from the CAD.
+        offset = np.array([mm, 0.0, 0.0])
+        lattice = replace(free.lattice, origin_mm=tuple(free.lattice.origin_mm + offset))
+        shifted = replace(free, lattice=lattice)
+        found += figures(f"registration_{mm:g}mm", points + offset, shifted, baseline)[0]
     return found
 
 

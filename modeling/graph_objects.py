@@ -36,9 +36,10 @@ from stripescan.triangulation.free_space import FreeSpace
 JOIN_FACTOR = 1.5
 """Nodes of two components this many mean edge lengths apart (the longer of the two nodes')
 are candidates for a join. Measured on the Fig. 10 session and the PCL mug and milk carton,
-8 seeds at 50…250 nodes: the mug's handle seam needs 1.15 (7.6 mm between nodes whose edges
-average 6.6 mm, at 200 nodes); at 2.0 the joins across the Fig. 10 gap at 50 nodes outnumber
-what the free space can refute."""
+8 seeds at each of 50…250 nodes, at a clearance of 1.5 voxels: 1.5 keeps the two Fig. 10
+obstacles apart in 40 of 40 models and the mug and the carton whole in 40 of 40 each; at 1.0
+the mug's handle stays apart in 2 of 40 (its seam: 7.6 mm between nodes whose edges average
+6.6 mm, at 200 nodes); at 2.0 joins across the Fig. 10 gap survive in 11 of 40."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -49,6 +50,13 @@ class SpaceEvidence:
     free_space: FreeSpace
     measured: cKDTree
     clearance_mm: float
+
+    @classmethod
+    def of(
+        cls, free_space: FreeSpace, measured_mm: np.ndarray, clearance_mm: float
+    ) -> SpaceEvidence:
+        """The evidence of ``free_space`` among the measured points (M, 3), mm."""
+        return cls(free_space, cKDTree(np.asarray(measured_mm, dtype=np.float64)), clearance_mm)
 
     def empty_at(self, samples_mm: np.ndarray) -> np.ndarray:
         """(S,) bool: which points (S, 3) lie in empty space — in a voxel some ray crossed,

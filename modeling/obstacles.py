@@ -25,7 +25,6 @@ from stripescan.modeling.mesh_orientation import oriented_triangles
 from stripescan.modeling.model_error import ModelError, modelling_error
 from stripescan.modeling.patches import complete_faces, model_graph
 from stripescan.modeling.primitives import MIN_POINTS, Primitive, fit_primitive
-from stripescan.triangulation.free_space import FreeSpace
 
 
 @dataclass(frozen=True, eq=False)
@@ -187,9 +186,7 @@ def model_obstacles(
     density: np.ndarray | None = None,
     random_state: int | None = 0,
     gng_params: dict[str, Any] | None = None,
-    free_space: FreeSpace | None = None,
-    measured_mm: np.ndarray | None = None,
-    clearance_mm: float = 15.0,
+    evidence: SpaceEvidence | None = None,
     gap_mm: float | None = None,
     min_points: int = 1,
     covered_mm: float = 10.0,
@@ -203,11 +200,9 @@ def model_obstacles(
     completed, and the objects — the graph's connected components — the obstacles and the
     modelling error are read off.
 
-    ``free_space``: the voxels camera rays crossed; with it, edges across empty space are cut
-    and seams joined (:mod:`modeling.graph_objects`): empty is a crossed voxel farther than
-    ``clearance_mm`` from every point of ``measured_mm`` (M, 3), all that was measured, CAD's
-    included (default: the points). Without it the objects are the components edge ageing
-    leaves.
+    ``evidence``: the voxels camera rays crossed and every measured point, CAD's included;
+    with it, edges across empty space are cut and seams joined (:mod:`modeling.graph_objects`).
+    Without it the objects are the components edge ageing leaves.
     ``gap_mm``: the cross-check — the points joined within this distance are clustered, and
     the agreement of those clusters with the objects is reported (``cross_check``).
     ``min_points``: an object of fewer points is noise (an outlier voxel, say); its nodes get
@@ -221,9 +216,7 @@ def model_obstacles(
     winners = np.zeros(len(gng.nodes_), dtype=bool)
     winners[nearest] = True
     edges = gng.edges_
-    if free_space is not None:
-        measured = points if measured_mm is None else measured_mm
-        evidence = SpaceEvidence(free_space, cKDTree(measured), clearance_mm)
+    if evidence is not None:
         edges = object_edges(gng.nodes_, edges, winners, evidence)
     edges, triangles = complete_faces(gng.nodes_, edges, winners)
     cluster = _without_small(

@@ -7,6 +7,7 @@ import pytest
 import yaml
 from scipy.spatial.transform import Rotation
 
+from stripescan.modeling.graph_objects import SpaceEvidence
 from stripescan.modeling.obstacles import describe_obstacles, model_obstacles
 from stripescan.triangulation.free_space import FreeSpace
 from stripescan.triangulation.voxels import Lattice
@@ -130,13 +131,15 @@ def test_an_edge_across_space_seen_empty_is_cut_and_one_across_space_unseen_is_n
     for seed in range(5):
         cubes, measured, free = _two_cubes_seen_from_above(40.0, into_the_gap=True)
         assert len(model_obstacles(cubes, 30, random_state=seed).obstacles) == 1
-        model = model_obstacles(cubes, 30, random_state=seed, free_space=free, measured_mm=measured)
+        model = model_obstacles(
+            cubes, 30, random_state=seed, evidence=SpaceEvidence.of(free, measured, 15.0)
+        )
         assert len(model.obstacles) == 2, seed
         assert np.all(model.cluster_of_point[:3000] == model.cluster_of_point[0])
         assert np.all(model.cluster_of_point[3000:] != model.cluster_of_point[0])
         _, measured, unseen = _two_cubes_seen_from_above(40.0, into_the_gap=False)
         model = model_obstacles(
-            cubes, 30, random_state=seed, free_space=unseen, measured_mm=measured
+            cubes, 30, random_state=seed, evidence=SpaceEvidence.of(unseen, measured, 15.0)
         )
         assert len(model.obstacles) == 1, seed
 
@@ -145,7 +148,7 @@ def test_the_point_clusters_cross_check_the_objects():
     cubes, measured, free = _two_cubes_seen_from_above(40.0, into_the_gap=True)
     joined = model_obstacles(cubes, 30, gap_mm=15.0).cross_check
     assert joined.point_clusters == 2 and joined.adjusted_rand_index == pytest.approx(0.0)
-    apart = model_obstacles(cubes, 30, gap_mm=15.0, free_space=free, measured_mm=measured)
+    apart = model_obstacles(cubes, 30, gap_mm=15.0, evidence=SpaceEvidence.of(free, measured, 15.0))
     assert apart.cross_check.adjusted_rand_index == pytest.approx(1.0)
     assert apart.as_dict()["cross_check"]["point_clusters"] == 2
 

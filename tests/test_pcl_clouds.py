@@ -4,16 +4,21 @@ models ~3,200 voxels with 50-250 nodes; these are ~2,500 and ~1,000 voxels)."""
 
 from __future__ import annotations
 
-import math
 from dataclasses import replace
 
 import pytest
 
 from stripescan.config.replay_config import ModelSettings, ReplayConfig
-from stripescan.modeling.density import plane_fit_density
-from stripescan.modeling.obstacles import model_obstacles
 from stripescan.workflows.obstacle_models import model_voxels
-from tests.helpers.pcl_clouds import PCL, VOXEL_MM, milk_seen, milk_voxels, mug_seen, mug_voxels
+from tests.helpers.pcl_clouds import (
+    PCL,
+    VOXEL_MM,
+    milk_seen,
+    milk_voxels,
+    model_seen,
+    mug_seen,
+    mug_voxels,
+)
 
 pytestmark = pytest.mark.skipif(not PCL.is_dir(), reason=f"needs the PCL clouds in {PCL}")
 
@@ -42,20 +47,8 @@ def test_a_real_object_stays_one_object_from_the_graph_alone(seen, nodes):
     (at the origin) saw empty. Measured on 8 seeds: one object at every node count for both;
     without the seam joins the mug's handle comes apart at 200 and 250 nodes (seeds 0 and 3)."""
     cloud = seen()
-    settings = ModelSettings()
-    density = plane_fit_density(cloud.voxels)
     for seed in range(4):
-        model = model_obstacles(
-            cloud.voxels,
-            nodes,
-            density=density,
-            random_state=seed,
-            free_space=cloud.free_space,
-            measured_mm=cloud.measured,
-            clearance_mm=settings.clearance_voxels * VOXEL_MM,
-            min_points=math.ceil(settings.min_obstacle_area_mm2 / VOXEL_MM**2),
-            covered_mm=VOXEL_MM,
-        )
+        model = model_seen(cloud, nodes, seed)
         assert len(model.obstacles) == 1, seed
         assert model.obstacles[0].n_points > 0.95 * len(cloud.voxels), seed
 

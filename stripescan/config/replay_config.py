@@ -103,9 +103,9 @@ class ModelSettings:
     seed: int = 0
     # A GNG edge through voxels the camera rays crossed, at a point farther than this from
     # every measured voxel, spans empty space and is cut (modeling.graph_objects). Rays graze
-    # surfaces through the voxels next to them: on the Fig. 10 session at 50…250 nodes, 8
-    # seeds, 1.25 voxels splits an obstacle on 3 of the 40 models and 2.0 joins the two on 2;
-    # 1.5 gives two objects on all 40, and the PCL mug and carton one each.
+    # surfaces through the voxels next to them. On the Fig. 10 session, 8 seeds at each of
+    # 50…250 nodes: two objects in 40 of 40 models at 1.5, 37 at 1.25 (an obstacle split) and
+    # at 1.75 (the two joined), 34 at 2.0; the PCL mug and carton whole in 40 of 40 at each.
     clearance_voxels: float = 1.5
     # The cross-check: voxels closer than this are one cluster of points, compared with the
     # GNG's objects in the report (adjusted Rand index).

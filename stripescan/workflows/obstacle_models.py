@@ -14,6 +14,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -23,6 +24,7 @@ from stripescan.config.replay_config import ReplayConfig
 from stripescan.config.scene import load_scene
 from stripescan.modeling.cad import CadModel, subtract_cad
 from stripescan.modeling.density import plane_fit_density
+from stripescan.modeling.graph_objects import SpaceEvidence
 from stripescan.modeling.mesh_export import (
     cluster_colours,
     write_model_mesh,
@@ -131,13 +133,25 @@ def model_voxels(
             "no free-space evidence: the objects are the components GNG's edge ageing leaves, "
             "no edge tested against empty space"
         )
+    evidence = None
+    if free_space is not None:
+        evidence = SpaceEvidence.of(free_space, points, config.model.clearance_voxels * voxel_mm)
+    fit = partial(
+        model_obstacles,
+        density=density,
+        random_state=config.model.seed,
+        gng_params=config.gng,
+        evidence=evidence,
+        gap_mm=config.model.gap_voxels * voxel_mm,
+        min_points=min_points,
+        covered_mm=voxel_mm,  # a voxel within one voxel of the mesh is covered
+    )
     runs = []
-    evidence = _Evidence(free_space, points, voxel_mm, min_points)
     for done, n_nodes in enumerate(config.model.nodes, start=1):
         if nothing:
             runs.append(ModelRun(n_nodes, None, 0.0, "no obstacles to model"))
         else:
-            runs.append(_run(obstacles, density, n_nodes, config, evidence))
+            runs.append(_run(obstacles, n_nodes, fit))
         if progress is not None:
             progress(done, len(config.model.nodes))
     seconds["gng"] = sum(run.seconds for run in runs)
@@ -149,24 +163,9 @@ def model_voxels(
     )
 
 
-@dataclass(frozen=True, eq=False)
-class _Evidence:
-    """What every node count's model is tested against: the free space and every measured
-    voxel (CAD's included, mm), with the voxel size (mm) and the smallest obstacle (voxels)."""
-
-    free_space: FreeSpace | None
-    measured_mm: np.ndarray
-    voxel_mm: float
-    min_points: int
-
-
-def _run(
-    points: np.ndarray,
-    density: np.ndarray,
-    n_nodes: int,
-    config: ReplayConfig,
-    evidence: _Evidence,
-) -> ModelRun:
+def _run(points: np.ndarray, n_nodes: int, fit: Callable[..., ObstacleModel]) -> ModelRun:
+    """The model of ``points`` at ``n_nodes`` by ``fit`` (:func:`model_obstacles` with the
+    settings every node count shares), timed, or why there is none."""
     if len(points) < n_nodes:
         note = (
             f"not modelled: {len(points)} obstacle voxels are fewer than the nodes, and a node "
@@ -174,19 +173,7 @@ def _run(
         )
         return ModelRun(n_nodes, None, 0.0, note)
     started = time.perf_counter()
-    model = model_obstacles(
-        points,
-        n_nodes,
-        density=density,
-        random_state=config.model.seed,
-        gng_params=config.gng,
-        free_space=evidence.free_space,
-        measured_mm=evidence.measured_mm,
-        clearance_mm=config.model.clearance_voxels * evidence.voxel_mm,
-        gap_mm=config.model.gap_voxels * evidence.voxel_mm,
-        min_points=evidence.min_points,
-        covered_mm=evidence.voxel_mm,  # a voxel within one voxel of the mesh is covered
-    )
+    model = fit(points, n_nodes)
     return ModelRun(n_nodes, model, time.perf_counter() - started)
 
 
@@ -262,8 +249,9 @@ def model_voxel_file(
     """
     voxels_path = Path(voxels_path)
     points, _ = read_ply_fields(voxels_path)
-    beside = voxels_path.with_name(FREE_SPACE_PLY)
-    free_path = Path(free_space) if free_space is not None else beside if beside.is_file() else None
+    free_path = voxels_path.with_name(FREE_SPACE_PLY) if free_space is None else Path(free_space)
+    if free_space is None and not free_path.is_file():
+        free_path = None
     free = None if free_path is None else read_free_space_ply(free_path, voxel_mm)
     cad = None if cad_scene is None else load_cad(cad_scene)
     modelling = model_voxels(

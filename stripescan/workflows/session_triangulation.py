@@ -94,8 +94,16 @@ class Triangulation:
 
     def free_space(self) -> FreeSpace:
         """The voxels of the grid's lattice that the rays from each point's camera to the
-        point crossed (every point, inside the bounds or not: the light crossed that space)."""
-        return FreeSpace.carve(self.points.origin_mm, self.points.points_mm, self.grid.lattice)
+        point crossed, for the points inside the grid's bounds: the free space is held densely
+        over their extent, so a stray point far outside would make it vast."""
+        points = self.points
+        inside = np.ones(len(points), dtype=bool)
+        if self.grid.bounds_mm is not None:
+            low, high = self.grid.bounds_mm
+            inside = np.all((points.points_mm >= low) & (points.points_mm < high), axis=1)
+        return FreeSpace.carve(
+            points.origin_mm[inside], points.points_mm[inside], self.grid.lattice
+        )
 
 
 def session_calibration(reader: SessionReader) -> RigCalibration:

@@ -3,12 +3,17 @@ carton alone, and the mug on its table with the table plane taken away, as voxel
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 import open3d as o3d
 
 from stripescan.calibration.laser_planes import fit_plane
+from stripescan.config.replay_config import ModelSettings
+from stripescan.modeling.density import plane_fit_density
+from stripescan.modeling.graph_objects import SpaceEvidence
+from stripescan.modeling.obstacles import ObstacleModel, model_obstacles
 from stripescan.triangulation.free_space import FreeSpace
 from stripescan.triangulation.voxels import Lattice, VoxelGrid
 from tests.conftest import SHARED_DATA
@@ -51,6 +56,23 @@ def mug_seen() -> SeenCloud:
     """The mug among the table scene as the camera saw it."""
     scene, mug = _mug_scene()
     return SeenCloud(_voxels(scene[mug]), _voxels(scene), _free_space(scene))
+
+
+def model_seen(cloud: SeenCloud, n_nodes: int, seed: int) -> ObstacleModel:
+    """The model of ``cloud`` at ``n_nodes`` with the replay's defaults for its voxels, its
+    edges tested against the space the camera saw empty."""
+    settings = ModelSettings()
+    return model_obstacles(
+        cloud.voxels,
+        n_nodes,
+        density=plane_fit_density(cloud.voxels),
+        random_state=seed,
+        evidence=SpaceEvidence.of(
+            cloud.free_space, cloud.measured, settings.clearance_voxels * VOXEL_MM
+        ),
+        min_points=math.ceil(settings.min_obstacle_area_mm2 / VOXEL_MM**2),
+        covered_mm=VOXEL_MM,
+    )
 
 
 def _mug_scene() -> tuple[np.ndarray, np.ndarray]:
