@@ -5,10 +5,11 @@ Each disturbance re-runs the chain on the same stripe frames: pose noise (a rand
 of each sweep's flange pose, normal with the given σ per axis, and a rotation of the given σ
 about a random axis; seeded) and a hand–eye error (the sensor's calibrated mount moved along
 its x or turned about it) before triangulation, a registration offset (the voxels moved
-against the CAD, along world x) before the CAD subtraction. The figures are the strict point to
-mesh error (mm) and the coverage (%) at 50 and 250 nodes, and the obstacles found, each beside
-the undisturbed figure as its baseline; how far each disturbance moves them says which one a
-user must hold down.
+against the CAD, along world x, free space with them) before the CAD subtraction, once as it
+is and once with the CAD threshold told to expect it (``cad.registration_error_mm``). The
+figures are the strict point to mesh error (mm) and the coverage (%) at 50 and 250 nodes, and
+the obstacles found, each beside the undisturbed figure as its baseline; how far each
+disturbance moves them says which one a user must hold down.
 """
 
 from __future__ import annotations
@@ -43,9 +44,14 @@ def run() -> list[Figure]:
     rig = session_calibration(reader)
 
     def figures(
-        name: str, points: np.ndarray, free: FreeSpace, baseline: dict | None
+        name: str,
+        points: np.ndarray,
+        free: FreeSpace,
+        baseline: dict | None,
+        expected_mm: float = 0.0,
     ) -> tuple[list, dict]:
-        modelling = model_voxels(points, cad, config, voxel_mm=10.0, free_space=free)
+        told = replace(config, cad=replace(config.cad, registration_error_mm=expected_mm))
+        modelling = model_voxels(points, cad, told, voxel_mm=10.0, free_space=free)
         measured = _measure(modelling)
         out = [
             Figure(f"sensitivity_{name}_{key}", value, unit, None if baseline is None
@@ -71,6 +77,9 @@ def run() -> list[Figure]:
         lattice = replace(free.lattice, origin_mm=tuple(free.lattice.origin_mm + offset))
         shifted = replace(free, lattice=lattice)
         found += figures(f"registration_{mm:g}mm", points + offset, shifted, baseline)[0]
+        # The same offset with the CAD threshold told to expect it.
+        name = f"registration_{mm:g}mm_expected"
+        found += figures(name, points + offset, shifted, baseline, expected_mm=mm)[0]
     return found
 
 

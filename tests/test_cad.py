@@ -9,6 +9,7 @@ import open3d as o3d
 import pytest
 from scipy.spatial import cKDTree
 
+from stripescan.config.replay_config import CadSettings
 from stripescan.config.scene import load_scene
 from stripescan.modeling.cad import DEFAULT_THRESHOLD_VOXELS, CadModel, subtract_cad
 from stripescan.modeling.shapes import Shape
@@ -121,3 +122,22 @@ def test_fig10_cad_subtraction_keeps_obstacles_and_removes_cad() -> None:
     # threshold plus half a voxel diagonal of where an obstacle touches the CAD.
     gap, _ = cKDTree(contact).query(lost)
     assert gap.max() <= threshold + HALF_DIAGONAL_MM
+
+
+def test_a_threshold_told_of_the_registration_error_takes_a_misplaced_cads_voxels() -> None:
+    """The Fig. 10 voxels 15 mm above the CAD: at the default threshold 98 of the CAD's own
+    voxels (the floor's) come out as obstacles; told to expect 15 mm, none does, and 98.4 % of
+    the obstacle voxels stay (measured)."""
+    scene = load_scene(FIG10 / "scene.yaml")
+    centres, truth = _fig10_truth()
+    cad = CadModel.from_shapes(scene.all_shapes())
+    moved = centres + [0.0, 0.0, 15.0]
+    plain = subtract_cad(moved, cad, threshold_mm=CadSettings().threshold_mm(10.0))
+    told = CadSettings(registration_error_mm=15.0)
+    assert told.threshold_mm(10.0) == 30.0
+    expecting = subtract_cad(moved, cad, threshold_mm=told.threshold_mm(10.0))
+    assert np.count_nonzero(plain.obstacle & ~truth) > 50
+    assert np.count_nonzero(expecting.obstacle & ~truth) == 0
+    assert np.count_nonzero(expecting.obstacle & truth) / np.count_nonzero(truth) >= 0.98
+    with pytest.raises(ValueError, match="registration_error_mm must be a non-negative"):
+        CadSettings(registration_error_mm=-1.0)

@@ -8,7 +8,8 @@ run::
                      (TriangulationSettings)
     voxels:          min_hits, the hits a voxel needs to count as occupied
     cad:             scene (a scene YAML whose ``role: cad`` shapes are the known structure;
-                     null: the session's own truth/scene.yaml), threshold_voxels
+                     null: the session's own truth/scene.yaml), threshold_voxels,
+                     registration_error_mm (the CAD's expected misplacement, added to it)
     density:         neighbours (m, the points of each plane fit), floor (× the mean density)
     gng:             the GrowingNeuralGas parameters but max_nodes and random_state
     model:           nodes (the node counts to model), seed, clearance_voxels (GNG edges
@@ -79,10 +80,23 @@ class VoxelSettings:
 class CadSettings:
     scene: str | None = None
     threshold_voxels: float = DEFAULT_THRESHOLD_VOXELS
+    # How far (mm) the CAD may sit from where the cell really is, after its registration to the
+    # world frame: added to the threshold, so that a CAD that far off still takes its own
+    # voxels. 0 for a CAD registered to within the voxel noise (the simulator's).
+    registration_error_mm: float = 0.0
 
     def __post_init__(self) -> None:
         if self.threshold_voxels <= 0:
             raise ValueError(f"threshold_voxels must be positive, got {self.threshold_voxels}")
+        if not (np.isfinite(self.registration_error_mm) and self.registration_error_mm >= 0):
+            raise ValueError(
+                f"registration_error_mm must be a non-negative number of mm, got "
+                f"{self.registration_error_mm}"
+            )
+
+    def threshold_mm(self, voxel_mm: float) -> float:
+        """The distance (mm) from the CAD beyond which a voxel of ``voxel_mm`` is an obstacle's."""
+        return self.threshold_voxels * voxel_mm + self.registration_error_mm
 
 
 @dataclass(frozen=True)

@@ -1,10 +1,11 @@
 """The modelling stages of replay, from occupied voxels to obstacle models at each node count.
 
 Voxels (their centroids, world frame, mm) → CAD subtraction (obstacle voxels are those farther
-than ``cad.threshold_voxels`` voxels from every CAD surface) → the plane-fit density of the
-obstacle voxels → a GNG model per requested node count, its edges tested against the space the
-cameras saw empty (``free-space.ply``) → its meshes. The library does the
-work (``modeling``); this runs it with a replay configuration, times it and reports on it.
+than ``cad.threshold_voxels`` voxels plus ``cad.registration_error_mm`` from every CAD
+surface) → the plane-fit density of the obstacle voxels → a GNG model per requested node
+count, its edges tested against the space the cameras saw empty (``free-space.ply``) → its
+meshes. The library does the work (``modeling``); this runs it with a replay configuration,
+times it and reports on it.
 """
 
 from __future__ import annotations
@@ -105,7 +106,7 @@ def model_voxels(
     seconds: dict[str, float] = {}
     notes: list[str] = []
     started = time.perf_counter()
-    threshold_mm = config.cad.threshold_voxels * voxel_mm
+    threshold_mm = config.cad.threshold_mm(voxel_mm)
     if cad is None:
         obstacle = np.ones(len(points), dtype=bool)
     else:
