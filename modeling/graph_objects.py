@@ -7,7 +7,7 @@ seam (the PCL mug's handle at 200 nodes), edge ageing can cut one obstacle in tw
 are mended with evidence, in two steps:
 
 1. **Cut across empty space.** An edge is cut when a point along it lies in a voxel a camera
-   ray crossed (:class:`~triangulation.free_space.FreeSpace`), farther than ``clearance_mm``
+   ray crossed (:class:`RayCrossings`), farther than ``clearance_mm``
    from every measured point (CAD's included). The clearance matters: rays graze a surface
    through the voxels it passes, and a chord between two nodes on a curved or poorly sampled
    face runs through such voxels. Measured points of the CAD count, because an obstacle's
@@ -25,13 +25,12 @@ neither step can tell empty space from space unseen. Positions in mm, one frame 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
-
-from stripescan.triangulation.free_space import FreeSpace
 
 JOIN_FACTOR = 1.5
 """Nodes of two components this many mean edge lengths apart (the longer of the two nodes')
@@ -42,18 +41,30 @@ the mug's handle stays apart in 2 of 40 (its seam: 7.6 mm between nodes whose ed
 6.6 mm, at 200 nodes); at 2.0 joins across the Fig. 10 gap survive in 11 of 40."""
 
 
+class RayCrossings(Protocol):
+    """Where camera rays crossed empty space on a lattice of ``voxel_mm`` voxels
+    (:class:`triangulation.free_space.FreeSpace`, which this layer does not import)."""
+
+    @property
+    def voxel_mm(self) -> float: ...
+
+    def misses_at(self, points_mm: np.ndarray) -> np.ndarray:
+        """(N,) the rays that crossed the voxel of each point (N, 3) mm, 0 where none did."""
+        ...
+
+
 @dataclass(frozen=True, eq=False)
 class SpaceEvidence:
     """What an edge is tested against: the voxels camera rays crossed (``free_space``), a tree
     of every measured point (``measured``, CAD's included) and ``clearance_mm``."""
 
-    free_space: FreeSpace
+    free_space: RayCrossings
     measured: cKDTree
     clearance_mm: float
 
     @classmethod
     def of(
-        cls, free_space: FreeSpace, measured_mm: np.ndarray, clearance_mm: float
+        cls, free_space: RayCrossings, measured_mm: np.ndarray, clearance_mm: float
     ) -> SpaceEvidence:
         """The evidence of ``free_space`` among the measured points (M, 3), mm."""
         return cls(free_space, cKDTree(np.asarray(measured_mm, dtype=np.float64)), clearance_mm)
@@ -81,7 +92,7 @@ def edges_across_free_space(
     start = nodes_mm[edges[:, 0]]
     span = nodes_mm[edges[:, 1]] - start
     length = np.linalg.norm(span, axis=1)
-    step = evidence.free_space.lattice.voxel_mm / 4
+    step = evidence.free_space.voxel_mm / 4
     count = np.ceil(length / step).astype(np.int64) + 1
     edge = np.repeat(np.arange(len(edges)), count)
     first = np.cumsum(count) - count

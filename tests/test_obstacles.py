@@ -128,19 +128,17 @@ def test_an_edge_across_space_seen_empty_is_cut_and_one_across_space_unseen_is_n
     """30 nodes (about 60 mm apart) link two cubes 40 mm apart: one object. With the rays
     that crossed the gap to the floor below, the links are cut: two objects, each of its own
     cube's points. With rays to the tops only, the gap was never seen: still one object."""
+    cubes, measured, free = _two_cubes_seen_from_above(40.0, into_the_gap=True)
+    seen = SpaceEvidence.of(free, measured, 15.0)
+    _, measured, unseen = _two_cubes_seen_from_above(40.0, into_the_gap=False)
+    never_seen = SpaceEvidence.of(unseen, measured, 15.0)
     for seed in range(5):
-        cubes, measured, free = _two_cubes_seen_from_above(40.0, into_the_gap=True)
         assert len(model_obstacles(cubes, 30, random_state=seed).obstacles) == 1
-        model = model_obstacles(
-            cubes, 30, random_state=seed, evidence=SpaceEvidence.of(free, measured, 15.0)
-        )
+        model = model_obstacles(cubes, 30, random_state=seed, evidence=seen)
         assert len(model.obstacles) == 2, seed
         assert np.all(model.cluster_of_point[:3000] == model.cluster_of_point[0])
         assert np.all(model.cluster_of_point[3000:] != model.cluster_of_point[0])
-        _, measured, unseen = _two_cubes_seen_from_above(40.0, into_the_gap=False)
-        model = model_obstacles(
-            cubes, 30, random_state=seed, evidence=SpaceEvidence.of(unseen, measured, 15.0)
-        )
+        model = model_obstacles(cubes, 30, random_state=seed, evidence=never_seen)
         assert len(model.obstacles) == 1, seed
 
 

@@ -4,8 +4,8 @@ A stripe point is where a camera's pixel ray met a surface, so the ray from the 
 to the point crossed empty space (OctoMap's "miss"). :meth:`FreeSpace.carve` walks every ray
 through the voxels of the lattice (Amanatides–Woo traversal) and counts, per voxel, the rays
 that crossed it without ending in it. A voxel no ray crossed is unknown — hidden behind a
-surface or never in view — not free. Counts, not clamped log-odds: they add up in any order and
-any split of the rays, so sweeps carved apart and merged give the same result.
+surface or never in view — not free. Counts, not clamped log-odds: the same rays in any order
+give the same counts.
 
 The counts are held densely over a box of voxels: the points' own extent padded by
 ``pad_voxels``, since only the space among the measured points is asked about (by the GNG's
@@ -72,6 +72,11 @@ class FreeSpace:
             misses,
         )
         return cls(lattice, low, misses)
+
+    @property
+    def voxel_mm(self) -> float:
+        """The lattice's voxel size, mm."""
+        return self.lattice.voxel_mm
 
     def misses_at(self, points_mm: np.ndarray) -> np.ndarray:
         """The (N,) ray crossings of the voxels holding ``points_mm`` (N, 3), 0 outside the box."""
