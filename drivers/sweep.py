@@ -132,6 +132,7 @@ class Sweeper:
                 t_ns=taken.frame.t_ns,
                 exposure_us=taken.frame.exposure_us,
                 pose=taken.pose,
+                t_realtime_ns=taken.frame.t_realtime_ns,
             )
         except SessionFormatError as error:
             if error.field != "image":
@@ -143,17 +144,21 @@ class Sweeper:
         writer: SessionWriter,
         sweeps: int,
         progress: Callable[[int, int], None] | None = None,
+        before_sweep: Callable[[int], None] | None = None,
     ) -> int:
         """Record sweeps 0 … ``sweeps``-1 into ``writer``, skipping frames it already holds.
 
         Returns the number of frames written now; ``progress(done, total)`` is called after
-        every sweep, skipped ones included.
+        every sweep, skipped ones included; ``before_sweep(sweep)`` before each sweep that is
+        taken, with every laser off (moving the robot there).
         """
         written = 0
         done = writer.recorded
         next_start = time.monotonic()
         for sweep in range(sweeps):
             if not all((sweep, c.id, laser) in done for c in self.cameras for laser in self.steps):
+                if before_sweep is not None:
+                    before_sweep(sweep)
                 time.sleep(max(0.0, next_start - time.monotonic()))
                 next_start = time.monotonic() + self.interval_s
                 for taken in self.sweep(sweep, done):

@@ -11,6 +11,7 @@ fresh frame and notes its timestamp, nothing more — and ``retrieve()`` does th
 
 from __future__ import annotations
 
+import time
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from types import TracebackType
@@ -26,7 +27,9 @@ class Frame:
     for BGR3. ``seq`` counts the frames this camera took since it was opened, the discarded
     stale ones included. ``t_ns`` is the kernel capture timestamp in ns (V4L2:
     CLOCK_MONOTONIC, the clock of ``time.monotonic_ns()``; playback: the recorded ``t_ns``).
-    ``exposure_us`` is in µs.
+    ``t_realtime_ns`` is the same instant on CLOCK_REALTIME (ns since the Unix epoch), for
+    lining frames up with other machines' logs; None when not known (the playback of a
+    recording without it). ``exposure_us`` is in µs.
     """
 
     image: np.ndarray
@@ -34,6 +37,16 @@ class Frame:
     seq: int
     t_ns: int
     exposure_us: float
+    t_realtime_ns: int | None = None
+
+
+def realtime_of(monotonic_ns: int) -> int:
+    """A CLOCK_MONOTONIC time on CLOCK_REALTIME (ns), by the two clocks' offset now: read
+    between two monotonic readings, so the offset is off by at most their gap (µs)."""
+    before = time.monotonic_ns()
+    realtime = time.time_ns()
+    after = time.monotonic_ns()
+    return monotonic_ns + realtime - (before + after) // 2
 
 
 @dataclass(frozen=True)

@@ -17,6 +17,9 @@ CAMERA_BACKENDS = Backends(
     {
         "playback": "stripescan.drivers.cameras.playback_camera:PlaybackCamera",
         "v4l2": "stripescan.drivers.cameras.v4l2_camera:V4L2Camera",
+        # The simulated rig's live camera (scene and robot emulator); it lives with the
+        # simulator, which the drivers never import: only its name is here.
+        "simulated": "stripescan.simulator.simulated_camera:SimulatedCamera",
     },
     given=("camera_id",),
 )

@@ -162,7 +162,7 @@ class PlaybackCamera(Camera):
             image = reader.read_image(record)
         except SessionFormatError as error:
             raise CameraError(f"playback camera {self.id!r}: {error}") from error
-        return Frame(image, self.id, seq, record.t_ns, record.exposure_us)
+        return Frame(image, self.id, seq, record.t_ns, record.exposure_us, record.t_realtime_ns)
 
     def _require_open(self) -> SessionReader:
         if self._reader is None:

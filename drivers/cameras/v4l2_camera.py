@@ -50,6 +50,7 @@ from stripescan.drivers.cameras.camera import (
     CameraError,
     CameraSettings,
     Frame,
+    realtime_of,
 )
 from stripescan.drivers.session.session_format import PIXEL_FORMATS
 
@@ -262,7 +263,7 @@ class V4L2Camera(Camera):
             image = image_from_raw(raw, settings.width, settings.height, settings.pixel_format)
         except CameraError as error:
             raise CameraError(f"{self.name}: {error}") from None
-        return Frame(image, self.id, seq, t_ns, settings.exposure_us)
+        return Frame(image, self.id, seq, t_ns, settings.exposure_us, realtime_of(t_ns))
 
     # --- opening and settings ---------------------------------------------------------------
 

@@ -17,7 +17,11 @@ from scipy.spatial.transform import Rotation
 
 from stripescan.utils.validation import FieldError, is_finite_real, is_int, is_positive_finite
 
-FORMAT_VERSION = 2  # 2 adds colour images; a session without them is still written as 1
+# A session is written as the oldest version that holds it: 2 adds colour images, 3 a
+# CLOCK_REALTIME stamp beside each frame's capture time (frames.csv's t_realtime_ns).
+FORMAT_VERSION = 3
+REALTIME_FORMAT_VERSION = 3
+COLOUR_FORMAT_VERSION = 2
 GREY_FORMAT_VERSION = 1
 
 SESSION_YAML = "session.yaml"
@@ -25,9 +29,17 @@ FRAMES_CSV = "frames.csv"
 CALIBRATION_DIR = "calibration"
 TRUTH_DIR = "truth"
 
-FRAMES_COLUMNS = tuple("seq sweep t_ns camera laser exposure_us x y z qx qy qz qw file".split())
-POSE_COLUMNS = FRAMES_COLUMNS[6:13]  # x y z (mm) qx qy qz qw: T_world_flange
-FRAMES_HEADER = ",".join(FRAMES_COLUMNS)
+POSE_COLUMNS = tuple("x y z qx qy qz qw".split())  # x y z (mm) qx qy qz qw: T_world_flange
+FRAMES_COLUMNS = ("seq", "sweep", "t_ns", "t_realtime_ns", "camera", "laser", "exposure_us",
+                  *POSE_COLUMNS, "file")  # fmt: skip
+# Versions 1 and 2 have no t_realtime_ns.
+FRAMES_COLUMNS_WITHOUT_REALTIME = tuple(c for c in FRAMES_COLUMNS if c != "t_realtime_ns")
+
+
+def frames_columns(version: int) -> tuple[str, ...]:
+    """frames.csv's columns in a session of format ``version``."""
+    return FRAMES_COLUMNS if version >= REALTIME_FORMAT_VERSION else FRAMES_COLUMNS_WITHOUT_REALTIME
+
 
 STATUSES = ("recording", "complete", "aborted")
 AMBIENT_LASER = -1  # the laser index of a frame taken with every laser off
@@ -119,7 +131,9 @@ class CameraSpec:
 class FrameRecord:
     """One image of a session, as one frames.csv row.
 
-    ``t_ns`` is the capture time in ns; ``laser`` is -1 for the ambient frame; ``pose`` is
+    ``t_ns`` is the capture time in ns (the frame clock: CLOCK_MONOTONIC for a live camera);
+    ``t_realtime_ns`` the same instant on CLOCK_REALTIME (ns since the Unix epoch), None where
+    the session does not carry it; ``laser`` is -1 for the ambient frame; ``pose`` is
     T_world_flange at capture as x, y, z (mm) and the quaternion qx, qy, qz, qw; ``file`` is a
     posix path relative to the session folder.
     """
@@ -132,6 +146,7 @@ class FrameRecord:
     exposure_us: float
     pose: tuple[float, ...]
     file: str
+    t_realtime_ns: int | None = None
 
     @property
     def T_world_flange(self) -> np.ndarray:
@@ -155,10 +170,13 @@ def check_image(where: object, image: np.ndarray, spec: CameraSpec) -> None:
         )
 
 
-def format_version_of(cameras: Sequence[CameraSpec]) -> int:
-    """The version a session of these cameras is written as: the oldest that holds it."""
+def format_version_of(cameras: Sequence[CameraSpec], *, realtime: bool = False) -> int:
+    """The version a session of these cameras (with CLOCK_REALTIME stamps when ``realtime``)
+    is written as: the oldest that holds it."""
+    if realtime:
+        return REALTIME_FORMAT_VERSION
     colour = any(camera.pixel_format in COLOUR_FORMATS for camera in cameras)
-    return FORMAT_VERSION if colour else GREY_FORMAT_VERSION
+    return COLOUR_FORMAT_VERSION if colour else GREY_FORMAT_VERSION
 
 
 def pose_problem(pose: Sequence[float]) -> tuple[str, object] | None:

@@ -21,9 +21,7 @@ from stripescan.drivers.session.session_format import (
     AMBIENT_LASER,
     CALIBRATION_DIR,
     FORMAT_VERSION,
-    FRAMES_COLUMNS,
     FRAMES_CSV,
-    FRAMES_HEADER,
     POSE_COLUMNS,
     SESSION_YAML,
     STATUSES,
@@ -33,6 +31,7 @@ from stripescan.drivers.session.session_format import (
     SessionFormatError,
     check_image,
     format_error,
+    frames_columns,
     pose_problem,
     source_problem,
 )
@@ -75,6 +74,8 @@ class SessionReader:
         self.lasers: tuple[int, ...] = tuple(self.info["lasers"])
         #: Where an imported session's frames came from (importer, from, lossy), or None.
         self.source: dict | None = self.info.get("source")
+        #: How the session's clocks relate, as the recorder measured them, or None.
+        self.clocks: dict | None = self.info.get("clocks")
         self._camera = {camera.id: camera for camera in self.cameras}
 
         self.frames = self._load_frames(warnings)
@@ -137,9 +138,11 @@ class SessionReader:
         # A whole file ends with a line end, leaving an empty last piece; anything else there is
         # a row whose write was cut short.
         tail = lines.pop()
-        if not lines or lines[0] != FRAMES_HEADER.encode():
+        columns = frames_columns(self.info["format_version"])
+        header = ",".join(columns)
+        if not lines or lines[0] != header.encode():
             found = repr(lines[0].decode("utf-8", "replace") if lines else tail)
-            raise format_error(f"{csv_path} line 1", "header", repr(FRAMES_HEADER), found)
+            raise format_error(f"{csv_path} line 1", "header", repr(header), found)
         if tail:
             warnings.append(
                 f"{FRAMES_CSV} line {len(lines) + 1}: torn last row ignored (no line end)"
@@ -151,7 +154,7 @@ class SessionReader:
         for number, line in enumerate(lines[1:], start=2):
             where = f"{csv_path} line {number}"
             try:
-                record = _parse_row(line)
+                record = _parse_row(line, columns)
             except _Unparsable as error:
                 if number < len(lines) or tail:
                     raise format_error(where, error.field, error.expected, error.found) from None
@@ -253,22 +256,27 @@ class SessionReader:
         ]
 
 
-def _parse_row(line: bytes) -> FrameRecord:
-    """One frames.csv line as a record; raise _Unparsable naming the first bad field."""
+def _parse_row(line: bytes, columns: tuple[str, ...]) -> FrameRecord:
+    """One frames.csv line (of these ``columns``) as a record; raise _Unparsable naming the
+    first bad field. An empty t_realtime_ns is a frame without one (a playback of an older
+    recording)."""
     try:
         text = line.decode("utf-8")
     except UnicodeDecodeError:
         raise _Unparsable("row", "UTF-8 text", repr(line)) from None
     fields = text.split(",")
-    if len(fields) != len(FRAMES_COLUMNS):
-        expected = f"{len(FRAMES_COLUMNS)} comma-separated fields ({FRAMES_HEADER})"
+    if len(fields) != len(columns):
+        expected = f"{len(columns)} comma-separated fields ({','.join(columns)})"
         raise _Unparsable("row", expected, f"{len(fields)} fields")
-    row = dict(zip(FRAMES_COLUMNS, fields, strict=True))
+    row = dict(zip(columns, fields, strict=True))
     ints = {}
     for name in _INT_COLUMNS:
         if not _INT_TEXT.fullmatch(row[name]):
             raise _Unparsable(name, "an integer", repr(row[name]))
         ints[name] = int(row[name])
+    realtime = row.get("t_realtime_ns", "")
+    if realtime and not _INT_TEXT.fullmatch(realtime):
+        raise _Unparsable("t_realtime_ns", "an integer (ns) or nothing", repr(realtime))
     floats = {}
     for name in ("exposure_us", *POSE_COLUMNS):
         try:
@@ -286,6 +294,7 @@ def _parse_row(line: bytes) -> FrameRecord:
         exposure_us=floats["exposure_us"],
         pose=tuple(floats[name] for name in POSE_COLUMNS),
         file=row["file"],
+        t_realtime_ns=int(realtime) if realtime else None,
     )
 
 
@@ -302,6 +311,8 @@ def _load_info(path: Path) -> dict:
     _check_version(info, path)
     if "source" in info and (problem := source_problem(info["source"])) is not None:
         raise format_error(path, *problem)
+    if "clocks" in info and not isinstance(info["clocks"], dict):
+        raise format_error(path, "clocks", "a mapping", repr(info["clocks"]))
     rig = info.get("rig")
     if not isinstance(rig, dict) or not isinstance(rig.get("name"), str) or not rig["name"]:
         raise format_error(path, "rig", "a mapping with a non-empty 'name'", repr(rig))

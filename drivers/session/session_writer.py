@@ -22,7 +22,7 @@ import shutil
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from types import TracebackType
-from typing import TextIO
+from typing import Any, TextIO
 
 import cv2
 import numpy as np
@@ -32,7 +32,6 @@ from stripescan.drivers.session.session_format import (
     AMBIENT_LASER,
     CALIBRATION_DIR,
     FRAMES_CSV,
-    FRAMES_HEADER,
     SESSION_YAML,
     SOURCE_KEYS,
     TRUTH_DIR,
@@ -42,6 +41,7 @@ from stripescan.drivers.session.session_format import (
     encode_float,
     format_error,
     format_version_of,
+    frames_columns,
     pose_problem,
     source_problem,
 )
@@ -70,7 +70,8 @@ class SessionWriter:
     appears there whole, with ``calibration`` (called with its calibration folder, to write
     the rig's files) already in it. Use as a context manager; leaving the block by an
     exception (KeyboardInterrupt too) closes the session as "aborted", leaving it normally as
-    "complete". Not thread-safe: write from one thread.
+    "complete". With ``realtime`` every frame may carry its CLOCK_REALTIME stamp (format 3);
+    without, none does. Not thread-safe: write from one thread.
     """
 
     def __init__(
@@ -84,8 +85,10 @@ class SessionWriter:
         metadata: Mapping | None = None,
         source: Mapping | None = None,
         calibration: Callable[[Path], object] | None = None,
+        realtime: bool = False,
     ) -> None:
         self.path = Path(path)
+        self._realtime = realtime
         self._cameras = {camera.id: camera for camera in cameras}
         self._lasers = tuple(lasers)
         _check_setup(self.path, rig_name, cameras, self._lasers)
@@ -95,7 +98,7 @@ class SessionWriter:
                 "and this path exists and is not an empty folder"
             )
         self._info: dict = {
-            "format_version": format_version_of(cameras),
+            "format_version": format_version_of(cameras, realtime=realtime),
             "rig": {"name": rig_name},
             "cameras": [_camera_entry(camera) for camera in cameras],
             "lasers": [int(laser) for laser in self._lasers],
@@ -125,7 +128,8 @@ class SessionWriter:
         staging = staging_folder(self.path)
         try:
             with open(staging / FRAMES_CSV, "x", encoding="utf-8", newline="") as csv:
-                csv.write(FRAMES_HEADER + "\n")
+                header = ",".join(frames_columns(self._info["format_version"]))
+                csv.write(header + "\n")
                 csv.flush()
                 os.fsync(csv.fileno())
             (staging / CALIBRATION_DIR).mkdir()
@@ -169,6 +173,7 @@ class SessionWriter:
         writer.path = reader.path
         writer._cameras = {camera.id: camera for camera in reader.cameras}
         writer._lasers = reader.lasers
+        writer._realtime = "t_realtime_ns" in frames_columns(reader.info["format_version"])
         writer._info = dict(reader.info)
         writer._info["status"] = "recording"
         stamp = datetime.datetime.now(datetime.UTC).isoformat(timespec="milliseconds")
@@ -213,11 +218,14 @@ class SessionWriter:
         t_ns: int,
         exposure_us: float,
         pose: Sequence[float],
+        t_realtime_ns: int | None = None,
     ) -> FrameRecord:
         """Store one 8-bit HxW image and its row; return the row as recorded.
 
-        ``t_ns`` is the capture time (ns), ``exposure_us`` the exposure (µs), ``laser`` -1 for
-        the ambient frame, ``pose`` T_world_flange as x y z (mm) qx qy qz qw.
+        ``t_ns`` is the capture time (ns), ``t_realtime_ns`` the same instant on CLOCK_REALTIME
+        (ns; only in a ``realtime`` session, where None leaves it unknown), ``exposure_us`` the
+        exposure (µs), ``laser`` -1 for the ambient frame, ``pose`` T_world_flange as x y z
+        (mm) qx qy qz qw.
         """
         if self._closed:
             raise ValueError(f"{self.path}: the session is closed; no more frames can be written")
@@ -232,6 +240,7 @@ class SessionWriter:
             t_ns=t_ns,
             exposure_us=exposure_us,
             pose=pose,
+            t_realtime_ns=t_realtime_ns,
         )
         record = FrameRecord(
             seq=self._seq,
@@ -242,6 +251,7 @@ class SessionWriter:
             exposure_us=float(exposure_us),
             pose=tuple(float(v) for v in pose),
             file=file,
+            t_realtime_ns=None if t_realtime_ns is None else int(t_realtime_ns),
         )
         ok, png = cv2.imencode(".png", np.ascontiguousarray(image), _PNG_PARAMS)
         if not ok:
@@ -249,11 +259,20 @@ class SessionWriter:
         write_bytes_atomic(self.path / file, png.tobytes())
         # Should a signal land between the append and the count, close() finds the row.
         self._pending = record
-        self._append_line(_csv_row(record))
+        self._append_line(_csv_row(record, self._realtime))
         reached("row-appended")
         self._count(record)
         self._pending = None
         return record
+
+    def set_clocks(self, clocks: Mapping[str, Any]) -> None:
+        """Record how the session's clocks relate (session.yaml's ``clocks``: plain YAML
+        values, e.g. a pose source's offset to the frame clock in ns) and write it now."""
+        if self._closed:
+            raise ValueError(f"{self.path}: the session is closed")
+        self._info["clocks"] = dict(clocks)
+        text = _dump_yaml(self._info, self.path / SESSION_YAML)
+        write_bytes_atomic(self.path / SESSION_YAML, text.encode("utf-8"))
 
     def close(self, status: str = "complete") -> None:
         """Write the final status ("complete" or "aborted") and counts; later calls do nothing."""
@@ -303,6 +322,7 @@ class SessionWriter:
         t_ns: int,
         exposure_us: float,
         pose: Sequence[float],
+        t_realtime_ns: int | None,
     ) -> None:
         """Refuse a frame that the reader would refuse, before anything is written."""
         where = self.path / file
@@ -324,6 +344,13 @@ class SessionWriter:
             )
         if not is_int(t_ns):
             raise format_error(where, "t_ns", "an integer (ns)", repr(t_ns))
+        if t_realtime_ns is not None and not (self._realtime and is_int(t_realtime_ns)):
+            expected = (
+                "an integer (ns) or None"
+                if self._realtime
+                else "None: the session was created without realtime stamps"
+            )
+            raise format_error(where, "t_realtime_ns", expected, repr(t_realtime_ns))
         if not is_positive_finite(exposure_us):
             raise format_error(
                 where, "exposure_us", "a positive finite number (µs)", repr(exposure_us)
@@ -357,7 +384,7 @@ class SessionWriter:
 
     def _landed(self, record: FrameRecord) -> bool:
         """Whether ``record``'s row is frames.csv's last line."""
-        row = (_csv_row(record) + "\n").encode("utf-8")
+        row = (_csv_row(record, self._realtime) + "\n").encode("utf-8")
         with open(self.path / FRAMES_CSV, "rb") as handle:
             handle.seek(max(0, handle.seek(0, os.SEEK_END) - len(row)))
             return handle.read() == row
@@ -403,15 +430,12 @@ def _camera_entry(camera: CameraSpec) -> dict:
     }
 
 
-def _csv_row(record: FrameRecord) -> str:
-    fields = [
-        str(record.seq),
-        str(record.sweep),
-        str(record.t_ns),
-        record.camera,
-        str(record.laser),
-        encode_float(record.exposure_us),
-    ]
+def _csv_row(record: FrameRecord, realtime: bool) -> str:
+    """The frames.csv line of ``record``, with its t_realtime_ns column when ``realtime``."""
+    fields = [str(record.seq), str(record.sweep), str(record.t_ns)]
+    if realtime:
+        fields.append("" if record.t_realtime_ns is None else str(record.t_realtime_ns))
+    fields += [record.camera, str(record.laser), encode_float(record.exposure_us)]
     fields += [encode_float(v) for v in record.pose]
     fields.append(record.file)
     return ",".join(fields)

@@ -19,6 +19,12 @@ Paths inside the file are relative to the file's folder. Layout (times in ms, ex
       dialect: stripescan           # a board dialect: stripescan | horus
     sweep: {settle_ms: 30, interval_ms: 0, count: 20}
     poses: {source: fixed, pose: {position_mm: [0, 0, 1000], rotation_deg: [180, 0, 0]}}
+    robot:                          # optional: a robot that scan moves before every sweep
+      backend: tcp                  # a robot backend: tcp (the JSON-lines protocol)
+      address: 192.168.0.10:30010
+      path:                         # T_world_flange of each sweep, in order
+      - {position_mm: [390, 250, 1000], rotation_deg: [155, 0, 0]}
+      - {position_mm: [400, 250, 1000], rotation_deg: [155, 0, 0]}
 
 A camera's other keys are its backend's options, and the board's other keys its dialect's: the
 keyword arguments of the backend's constructor (``CAMERA_BACKENDS`` and ``BOARD_DIALECTS`` list
@@ -28,8 +34,13 @@ the backends; ``stripescan.drivers.backends`` says how the options are read off 
 optionally ``source_camera``, ``start_frame``; a board takes ``baudrate``, ``timeout_s``,
 ``retries``, ``watchdog_ms``, ``max_on_ms``, ``heartbeat_s``. A path option is relative to the
 rig file's folder. Pose sources: ``fixed`` (``pose``), ``log`` (``file``, a CSV
-``t_ns,x,y,z,qx,qy,qz,qw``, and ``clock_offset_ns``), ``session`` (``session``: the poses a
-recorded session was taken at).
+``t_ns,x,y,z,qx,qy,qz,qw``, and ``clock_offset_ns``; with ``follow: true`` the file is
+followed as the controller appends to it, waiting up to ``wait_s`` for a frame's time),
+``session`` (``session``: the poses a recorded session was taken at), ``stream`` (``address``
+host:port of a robot streaming JSON lines; ``wait_s``, ``clock_samples``) and ``robot`` (the
+poses the ``robot`` reports). A robot's other keys are its backend's options (``tcp``:
+``tolerance_mm``, ``tolerance_deg``, ``settle_s``, ``timeout_s``, ``wait_s``,
+``clock_samples``); with a robot, the sweep count defaults to the path's length.
 """
 
 from __future__ import annotations
@@ -45,14 +56,23 @@ from stripescan.drivers.boards.board_dialects import BOARD_DIALECTS
 from stripescan.drivers.boards.laser_board import LaserBoard
 from stripescan.drivers.cameras.camera import Camera
 from stripescan.drivers.cameras.camera_backends import CAMERA_BACKENDS
-from stripescan.drivers.pose_sources import FixedPose, PoseLog, PoseSource
+from stripescan.drivers.pose_sources import FixedPose, FollowedPoseLog, Pose, PoseLog, PoseSource
+from stripescan.drivers.robots.pose_stream import PoseStream
+from stripescan.drivers.robots.robot import ROBOT_BACKENDS, Robot
 from stripescan.drivers.session.session_format import PIXEL_FORMATS
 from stripescan.utils.transforms import matrix_to_pose
 from stripescan.utils.validation import FieldError, is_int, is_positive_finite, is_real
 from stripescan.utils.yaml_fields import FieldReader
 
 RIG_FORMAT_VERSION = 1
-POSE_SOURCES = ("fixed", "log", "session")
+POSE_SOURCES = ("fixed", "log", "session", "stream", "robot")
+_POSE_KEYS = {
+    "fixed": ("pose",),
+    "log": ("file", "clock_offset_ns", "follow", "wait_s"),
+    "session": ("session",),
+    "stream": ("address", "wait_s", "clock_samples"),
+    "robot": (),
+}
 
 _TOP_KEYS = (
     "format_version",
@@ -63,9 +83,11 @@ _TOP_KEYS = (
     "board",
     "sweep",
     "poses",
+    "robot",
 )
 _CAMERA_KEYS = ("id", "backend", "width", "height", "pixel_format", "exposure_us")
 _BOARD_KEYS = ("port", "dialect")
+_ROBOT_KEYS = ("backend", "path")
 _KIND_WORDS = {
     bool: "true or false",
     int: "an integer",
@@ -120,20 +142,50 @@ class BoardConfig:
 
 @dataclass(frozen=True)
 class PosesConfig:
-    """Where frame poses come from: ``source`` and its one argument (a pose or a path)."""
+    """Where frame poses come from: ``source`` and its arguments (see the module docstring;
+    times in ns and s)."""
 
     source: str
     pose: tuple[float, ...] | None = None
     path: Path | None = None
     clock_offset_ns: int = 0
+    follow: bool = False
+    wait_s: float = 1.0
+    address: str | None = None
+    clock_samples: int = 16
 
-    def open(self) -> PoseSource:
-        """The pose source this describes (reads its file)."""
+    def open(self, robot: Robot | None = None) -> PoseSource:
+        """The pose source this describes, built (a log read whole is read now; a followed
+        log or a stream connects when opened). ``robot`` is the rig's robot, for ``robot``."""
         if self.source == "fixed":
             return FixedPose(self.pose)
+        if self.source == "log" and self.follow:
+            return FollowedPoseLog(
+                self.path, clock_offset_ns=self.clock_offset_ns, wait_s=self.wait_s
+            )
         if self.source == "log":
             return PoseLog.read_csv(self.path, clock_offset_ns=self.clock_offset_ns)
+        if self.source == "stream":
+            return PoseStream(self.address, wait_s=self.wait_s, clock_samples=self.clock_samples)
+        if self.source == "robot":
+            if robot is None:
+                raise ValueError("poses: source robot needs the rig's robot")
+            return robot.poses
         return PoseLog.from_session(self.path)
+
+
+@dataclass(frozen=True)
+class RobotConfig:
+    """The robot scan moves: its backend (a name of ``ROBOT_BACKENDS``), the backend's options
+    and the flange pose of each sweep (x y z mm, qx qy qz qw)."""
+
+    backend: str
+    path: tuple[Pose, ...]
+    options: dict[str, Any] = field(default_factory=dict)
+
+    def robot(self) -> Robot:
+        """The robot this describes, built, not connected."""
+        return ROBOT_BACKENDS.make(self.backend, **self.options)
 
 
 @dataclass(frozen=True)
@@ -151,6 +203,7 @@ class RigConfig:
     settle_s: float
     interval_s: float
     sweeps: int | None
+    robot: RobotConfig | None = None
 
 
 def load_rig_config(path: str | Path) -> RigConfig:
@@ -184,6 +237,14 @@ def load_rig_config(path: str | Path) -> RigConfig:
     max_on_ms = board.options.get("max_on_ms", None if max_on is None else max_on.default)
     if max_on_ms is not None and settle_ms >= max_on_ms:
         sweep.fail("settle_ms", f"less than the board's max_on_ms ({max_on_ms} ms)", settle_ms)
+    robot = _read_robot(top.child("robot"), folder) if top.has("robot") else None
+    if robot is not None:
+        if count is not None and count > len(robot.path):
+            sweep.fail("count", f"at most the robot path's {len(robot.path)} poses", count)
+        count = len(robot.path) if count is None else count
+    poses = _read_poses(top.child("poses"), folder)
+    if poses.source == "robot" and robot is None:
+        top.fail("robot", "a robot, for poses from source robot", "nothing")
     return RigConfig(
         path=path,
         name=top.text("name"),
@@ -192,10 +253,11 @@ def load_rig_config(path: str | Path) -> RigConfig:
         lasers=lasers,
         cameras=cameras,
         board=board,
-        poses=_read_poses(top.child("poses"), folder),
+        poses=poses,
         settle_s=settle_ms / 1000.0,
         interval_s=sweep.number("interval_ms", default=0.0, low=0.0) / 1000.0,
         sweeps=count,
+        robot=robot,
     )
 
 
@@ -288,16 +350,52 @@ def _option_value(item: FieldReader, option: Option, folder: Path) -> Any:
     item.fail(option.name, " or ".join(words), repr(value))
 
 
+def _read_robot(robot: FieldReader, folder: Path) -> RobotConfig:
+    backend = robot.choice("backend", tuple(ROBOT_BACKENDS), default="tcp")
+    options = _options(robot, ROBOT_BACKENDS, backend, f"{backend} robot", _ROBOT_KEYS, folder)
+    listed = robot.data.get("path")
+    if not isinstance(listed, list) or not listed:
+        robot.fail("path", "a list of one or more flange poses (one per sweep)", repr(listed))
+    steps = FieldReader(robot.path, dict(enumerate(listed)), robot.field("path"))
+    path = tuple(_pose_of(steps.pose(k)) for k in range(len(listed)))
+    config = RobotConfig(backend, path, options)
+    try:  # the backend checks its options when built (it connects only when opened)
+        config.robot()
+    except ValueError as error:
+        robot.fail("backend", f"options a {backend} robot accepts", str(error))
+    return config
+
+
+def _pose_of(T: Any) -> Pose:
+    position, quaternion = matrix_to_pose(T)
+    return (*map(float, position), *map(float, quaternion))  # type: ignore[return-value]
+
+
 def _read_poses(poses: FieldReader, folder: Path) -> PosesConfig:
     source = poses.choice("source", POSE_SOURCES)
-    allowed = {"fixed": ("pose",), "log": ("file", "clock_offset_ns"), "session": ("session",)}
-    unknown = [key for key in poses.data if key != "source" and key not in allowed[source]]
+    allowed = _POSE_KEYS[source]
+    unknown = [key for key in poses.data if key != "source" and key not in allowed]
     if unknown:
-        poses.fail(unknown[0], f"a key of a {source} pose source: {list(allowed[source])}")
+        poses.fail(unknown[0], f"a key of a {source} pose source: {list(allowed)}")
     if source == "fixed":
-        position, quaternion = matrix_to_pose(poses.pose("pose", default_rotation_deg=(0, 0, 0)))
-        return PosesConfig(source, pose=(*map(float, position), *map(float, quaternion)))
+        return PosesConfig(
+            source, pose=_pose_of(poses.pose("pose", default_rotation_deg=(0, 0, 0)))
+        )
     if source == "log":
-        offset = poses.integer("clock_offset_ns", default=0)
-        return PosesConfig(source, path=folder / poses.text("file"), clock_offset_ns=offset)
+        return PosesConfig(
+            source,
+            path=folder / poses.text("file"),
+            clock_offset_ns=poses.integer("clock_offset_ns", default=0),
+            follow=poses.boolean("follow", default=False),
+            wait_s=poses.number("wait_s", default=2.0, low=0.0),
+        )
+    if source == "stream":
+        return PosesConfig(
+            source,
+            address=poses.text("address"),
+            wait_s=poses.number("wait_s", default=1.0, low=0.0),
+            clock_samples=poses.integer("clock_samples", default=16, minimum=1),
+        )
+    if source == "robot":
+        return PosesConfig(source)
     return PosesConfig(source, path=folder / poses.text("session"))

@@ -1,8 +1,11 @@
 """The on-robot scanning session: open the rig's devices, record sweeps, keep the lasers safe.
 
-Order of things: every camera is opened and configured, the pose source read, and the laser
-board handshakes and arms before the session folder is created, so a rig that cannot start
-leaves nothing behind.
+Order of things: every camera is opened and configured, the robot connected, the pose source
+opened (a log read, a stream's clock offset measured), and the laser board handshakes and arms
+before the session folder is created, so a rig that cannot start leaves nothing behind. With
+a robot, each sweep is taken once the robot has settled at its pose of the rig file's path.
+The session records every frame's CLOCK_REALTIME stamp beside its capture time, and in
+session.yaml's ``clocks`` the pose source's clock against the frame clock.
 Frames are written as each sweep step's laser goes off. Leaving by any exception, Ctrl-C or
 SIGTERM (turned into :class:`Terminated` by the command) switches the lasers off, closes the
 session as "aborted" with every frame written so far intact, and closes the devices; if the
@@ -15,6 +18,7 @@ import time
 from collections.abc import Callable
 from contextlib import ExitStack
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 
 from stripescan import __version__
@@ -25,6 +29,8 @@ from stripescan.calibration.rig_calibration import (
 )
 from stripescan.config.rig_config import CameraConfig, RigConfig
 from stripescan.drivers.cameras.camera import Camera
+from stripescan.drivers.pose_sources import PoseSource
+from stripescan.drivers.robots.robot import Robot
 from stripescan.drivers.session import CameraSpec, SessionReader, SessionWriter
 from stripescan.drivers.session.session_format import format_error
 from stripescan.drivers.sweep import Sweeper
@@ -93,7 +99,8 @@ def scan(
         if shutdown is not None:  # called once the board is closed, however the scan ends
             stack.callback(lambda: setattr(shutdown, "off_acknowledged", board.off_acknowledged))
         stack.enter_context(board)
-        poses = config.poses.open()
+        robot = None if config.robot is None else stack.enter_context(config.robot.robot())
+        poses = stack.enter_context(config.poses.open(robot))
         board.arm()
         if resume:
             writer = stack.enter_context(SessionWriter.resume(out))
@@ -102,6 +109,7 @@ def scan(
                 save_rig_calibration(config.calibration, writer.calibration_dir / RIG_YAML)
         else:
             writer = stack.enter_context(_new_session(config, out, specs))
+        writer.set_clocks(_clocks(poses))
         sweeper = Sweeper(
             cameras,
             board,
@@ -110,7 +118,9 @@ def scan(
             settle_s=config.settle_s,
             interval_s=config.interval_s,
         )
-        written = sweeper.record(writer, count, progress)
+        written = sweeper.record(
+            writer, count, progress, None if robot is None else partial(_go_to, robot, config)
+        )
         board.disarm()
     return ScanSummary(
         path=out,
@@ -120,6 +130,27 @@ def scan(
         resumed=resume,
         seconds=time.monotonic() - start,
     )
+
+
+def _go_to(robot: Robot, config: RigConfig, sweep: int) -> None:
+    """Move the robot to the path's pose for ``sweep`` and wait until it has settled there."""
+    assert config.robot is not None
+    target = config.robot.path[sweep]
+    robot.move_to(target)
+    robot.wait_settled(target)
+
+
+def _clocks(poses: PoseSource) -> dict[str, object]:
+    """session.yaml's ``clocks``: CLOCK_REALTIME against CLOCK_MONOTONIC on this host now, and
+    the pose source's clock against the frame clock where it has one of its own (ns)."""
+    before = time.monotonic_ns()
+    realtime = time.time_ns()
+    after = time.monotonic_ns()
+    clocks: dict[str, object] = {"realtime_minus_monotonic_ns": realtime - (before + after) // 2}
+    clock = poses.clock()
+    if clock is not None:
+        clocks["poses"] = clock.record()
+    return clocks
 
 
 def _sweep_count(config: RigConfig, cameras: list[Camera], sweeps: int | None) -> int:
@@ -175,6 +206,7 @@ def _configure(camera: Camera, wanted: CameraConfig) -> CameraSpec:
 def _new_session(config: RigConfig, out: Path, specs: list[CameraSpec]) -> SessionWriter:
     return SessionWriter(
         out,
+        realtime=True,
         rig_name=config.name,
         cameras=specs,
         lasers=config.lasers,

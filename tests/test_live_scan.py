@@ -1,0 +1,131 @@
+"""A live scan: the robot emulator on a real TCP socket moves the flange along the rig file's
+path, simulated cameras render what it sees from where it really is, the board emulator on a
+real pty switches the lasers, and the session records the robot's streamed poses, the frames'
+CLOCK_REALTIME stamps and the measured offset between the robot's clock and the frame clock."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from scipy.spatial import cKDTree
+
+from stripescan.cli import main
+from stripescan.drivers.emulator.board_emulator import BoardEmulator
+from stripescan.drivers.emulator.robot_emulator import RobotEmulator
+from stripescan.drivers.robots.robot import pose_distance
+from stripescan.drivers.session import SessionReader
+from stripescan.simulator.truth_files import read_true_stripes
+from stripescan.workflows.session_triangulation import triangulate_session
+from tests.conftest import ROOT, SESSIONS
+
+FIXTURE = SESSIONS / "fig10"
+LIVE_RIG = ROOT / "fixtures" / "rigs" / "fig10-live.yaml"
+SWEEPS = (0, 11, 22)  # of the Fig. 10 path: its ends and middle, 110 mm apart
+ROBOT_CLOCK_OFFSET_NS = 7_654_321_012_345  # the robot's clock runs this far ahead (ns)
+
+
+def fixture_pose(sweep: int) -> tuple[float, ...]:
+    return SessionReader(FIXTURE).sweeps()[sweep][0].pose
+
+
+def live_rig(tmp_path: Path, robot: str, sweeps=SWEEPS) -> Path:
+    """The live rig file with absolute paths, the robot at ``robot`` and the path through the
+    fixture's poses of ``sweeps``."""
+    data = yaml.safe_load(LIVE_RIG.read_text())
+    data["calibration"] = str(FIXTURE / "calibration" / "rig.yaml")
+    for camera in data["cameras"]:
+        camera["scene"] = str(ROOT / "fixtures" / "scenes" / "fig10.yaml")
+        camera["robot"] = robot
+    data["robot"]["address"] = robot
+    data["robot"]["path"] = [
+        {"position_mm": list(p[:3]), "quaternion_xyzw": list(p[3:])}
+        for p in map(fixture_pose, sweeps)
+    ]
+    path = tmp_path / "live.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+@pytest.fixture(scope="module")
+def live_session(tmp_path_factory) -> tuple[Path, RobotEmulator, float]:
+    """A live scan of three sweeps of the Fig. 10 path, the robot starting 200 mm off it."""
+    tmp = tmp_path_factory.mktemp("live")
+    start = (200.0, 100.0, 1100.0, *fixture_pose(0)[3:])
+    with RobotEmulator(start, clock_offset_ns=ROBOT_CLOCK_OFFSET_NS) as robot:
+        rig = live_rig(tmp, robot.address)
+        out = tmp / "session"
+        with BoardEmulator() as board:
+            started = time.monotonic()
+            status = main(["scan", "--rig", str(rig), "--board", board.device, "--out", str(out),
+                           "--quiet"])  # fmt: skip
+            seconds = time.monotonic() - started
+            assert status == 0
+            assert board.mask == 0
+    return out, robot, seconds
+
+
+def test_the_robot_is_driven_along_the_path_and_the_session_records_where_it_was(live_session):
+    out, robot, _ = live_session
+    path = [fixture_pose(sweep) for sweep in SWEEPS]
+    assert robot.moves() == [pytest.approx(p) for p in path]
+    reader = SessionReader(out)
+    assert reader.complete and len(reader.sweeps()) == len(SWEEPS)
+    for sweep, frames in reader.sweeps().items():
+        for frame in frames:
+            off_mm, off_deg = pose_distance(frame.pose, path[sweep])
+            assert off_mm < 0.5 and off_deg < 0.05  # the robot's settle tolerance
+
+
+def test_the_clock_offset_to_the_robot_is_measured_and_recorded(live_session):
+    out, _, _ = live_session
+    reader = SessionReader(out)
+    poses = reader.clocks["poses"]
+    assert poses["method"] == "measured" and poses["samples"] == 16
+    # The midpoint estimate is off by at most half the best round trip (plus the robot's
+    # time to answer, inside that round trip).
+    assert abs(poses["offset_ns"] - ROBOT_CLOCK_OFFSET_NS) <= poses["round_trip_ns"] // 2
+    assert 0 < poses["round_trip_ns"] < 50_000_000
+
+
+def test_frames_carry_clock_realtime_beside_the_monotonic_stamp(live_session):
+    out, _, _ = live_session
+    reader = SessionReader(out)
+    assert reader.info["format_version"] == 3
+    offset = reader.clocks["realtime_minus_monotonic_ns"]
+    # The host's two clocks, as far apart during the scan as at its start (NTP slews them by
+    # far less than a millisecond over seconds).
+    gaps = np.array([frame.t_realtime_ns - frame.t_ns for frame in reader.frames])
+    assert np.all(np.abs(gaps - offset) < 1_000_000)
+    wall = np.array([frame.t_realtime_ns for frame in reader.frames]) / 1e9
+    assert abs(wall.mean() - time.time()) < 600  # taken minutes ago, not in 1970
+
+
+def test_the_live_images_triangulate_onto_the_scene_where_the_recorded_poses_say(live_session):
+    out, _, _ = live_session
+    points = triangulate_session(out).points
+    truth = read_true_stripes(FIXTURE / "truth")
+    fixture = SessionReader(FIXTURE)
+    sweep_of = {frame.seq: frame.sweep for frame in fixture.frames}
+    true_sweep = np.array([sweep_of[seq] for seq in truth.seq])
+    # Each live sweep against the true stripes of the fixture's sweep at the same pose: a pose
+    # recorded wrong by a step of the path (10 mm) would put the points off these lines.
+    for live, sweep in enumerate(SWEEPS):
+        measured = points.points_mm[points.sweep == live]
+        assert len(measured) > 2000
+        distance, _ = cKDTree(truth.points_mm[true_sweep == sweep]).query(measured)
+        assert np.median(distance) < 0.5 and np.percentile(distance, 95) < 2.0
+
+
+def test_a_robot_that_cannot_be_reached_leaves_no_session_and_the_lasers_off(tmp_path, capsys):
+    rig = live_rig(tmp_path, "127.0.0.1:9")  # discard: nothing listens there
+    out = tmp_path / "never"
+    with BoardEmulator() as board:
+        status = main(["scan", "--rig", str(rig), "--board", board.device, "--out", str(out),
+                       "--quiet"])  # fmt: skip
+        assert board.mask == 0
+    assert status != 0 and not out.exists()
+    assert "127.0.0.1:9" in capsys.readouterr().err
