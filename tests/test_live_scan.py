@@ -121,11 +121,15 @@ def test_the_live_images_triangulate_onto_the_scene_where_the_recorded_poses_say
 
 
 def test_a_robot_that_cannot_be_reached_leaves_no_session_and_the_lasers_off(tmp_path, capsys):
-    rig = live_rig(tmp_path, "127.0.0.1:9")  # discard: nothing listens there
-    out = tmp_path / "never"
-    with BoardEmulator() as board:
-        status = main(["scan", "--rig", str(rig), "--board", board.device, "--out", str(out),
-                       "--quiet"])  # fmt: skip
-        assert board.mask == 0
-    assert status != 0 and not out.exists()
-    assert "127.0.0.1:9" in capsys.readouterr().err
+    with RobotEmulator(fixture_pose(0)) as cameras_robot:
+        rig = live_rig(tmp_path, cameras_robot.address)
+        data = yaml.safe_load(rig.read_text())
+        data["robot"]["address"] = "127.0.0.1:9"  # discard: nothing listens there
+        rig.write_text(yaml.safe_dump(data))
+        out = tmp_path / "never"
+        with BoardEmulator() as board:
+            status = main(["scan", "--rig", str(rig), "--board", board.device, "--out",
+                           str(out), "--quiet"])  # fmt: skip
+            assert board.mask == 0
+    assert status == 1 and not out.exists()
+    assert "robot 127.0.0.1:9: cannot connect" in capsys.readouterr().err

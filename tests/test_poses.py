@@ -1,6 +1,10 @@
-"""Pose sources: fixed, a timestamped log interpolated with SLERP, a recorded session's poses."""
+"""Pose sources: fixed, a timestamped log interpolated with SLERP (read whole, or followed as a
+controller appends to it), a recorded session's poses."""
 
 from __future__ import annotations
+
+import threading
+import time
 
 import numpy as np
 import pytest
@@ -8,7 +12,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from stripescan.drivers.pose_sources import FixedPose, PoseLog, PoseOutOfRange
+from stripescan.drivers.pose_sources import (
+    ClockOffset,
+    FixedPose,
+    FollowedPoseLog,
+    PoseLog,
+    PoseOutOfRange,
+)
 from stripescan.drivers.session import SessionFormatError, SessionReader
 from tests.conftest import SESSIONS
 
@@ -97,3 +107,47 @@ def test_session_poses_come_back_bit_for_bit_at_the_recorded_times():
     session = SessionReader(SESSIONS / "fig10")
     log = PoseLog.from_session(session)
     assert all(log.pose_at(frame.t_ns) == frame.pose for frame in session.frames)
+
+
+def _log_line(t_ns: int, x: float) -> str:
+    return f"{t_ns},{x},0,0,0,0,0,1\n"
+
+
+def test_a_followed_log_gives_poses_the_controller_writes_after_the_frame_was_taken(tmp_path):
+    path = tmp_path / "growing.csv"
+    path.write_text("t_ns,x,y,z,qx,qy,qz,qw\n" + _log_line(0, 0.0))
+
+    def controller() -> None:
+        # The row for t = 100 arrives in two writes, as a controller flushing mid-row would.
+        time.sleep(0.1)
+        with open(path, "a") as log:
+            log.write("100,10,0,0,")
+            log.flush()
+            time.sleep(0.05)
+            log.write("0,0,0,1\n")
+
+    with FollowedPoseLog(path, clock_offset_ns=1_000, wait_s=5.0) as source:
+        writer = threading.Thread(target=controller)
+        started = time.monotonic()
+        writer.start()
+        pose = source.pose_at(1_050)  # beyond the log when asked: waits for the controller
+        writer.join()
+        assert time.monotonic() - started >= 0.15
+        assert pose[0] == pytest.approx(5.0)
+        assert source.clock() == ClockOffset(1_000, "configured")
+
+
+def test_a_followed_log_that_stops_short_or_goes_bad_says_so(tmp_path):
+    path = tmp_path / "growing.csv"
+    path.write_text("t_ns,x,y,z,qx,qy,qz,qw\n" + _log_line(0, 0.0) + _log_line(100, 1.0))
+    with FollowedPoseLog(path, wait_s=0.05) as source:
+        with pytest.raises(PoseOutOfRange, match=r"growing.csv: t_ns 500 is outside.*0\.05 s"):
+            source.pose_at(500)
+        with open(path, "a") as log:
+            log.write(_log_line(50, 2.0))  # back in time
+        with pytest.raises(
+            SessionFormatError, match=r"growing.csv line 4: t_ns: expected strictly"
+        ):
+            source.pose_at(100)
+    with pytest.raises(SessionFormatError, match=r"missing.csv: file: expected a pose log"):
+        FollowedPoseLog(tmp_path / "missing.csv").open()

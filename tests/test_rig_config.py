@@ -10,12 +10,18 @@ from tests.conftest import ROOT
 from tests.helpers.yaml_edits import delete_field, playback_rig_file, set_field
 
 RIGS = ROOT / "fixtures" / "rigs"
+STEP = {"position_mm": [0, 0, 900], "rotation_deg": [180, 0, 0]}
 
 
 def test_bundled_rig_files_load():
     playback = load_rig_config(RIGS / "fig10-playback.yaml")
     assert [c.backend for c in playback.cameras] == ["playback", "playback"]
     assert playback.board.port is None and playback.poses.source == "session"
+    live = load_rig_config(RIGS / "fig10-live.yaml")
+    assert [c.backend for c in live.cameras] == ["simulated", "simulated"]
+    assert live.poses.source == "robot" and live.robot.backend == "tcp"
+    assert live.sweeps == len(live.robot.path) == 23
+    assert live.robot.robot().stream.address == "127.0.0.1:30010"
     bench = load_rig_config(RIGS / "bench-v4l2.yaml")
     assert bench.cameras[0].options["device"].startswith("/dev/v4l/by-path/")
     assert bench.board.dialect == "horus" and bench.sweeps == 20
@@ -53,6 +59,35 @@ def test_bundled_rig_files_load():
         (set_field("poses.source", "gps"), "field 'poses.source': expected one of"),
         (set_field("poses.file", "p.csv"), "field 'poses.file': expected a key of a session"),
         (set_field("sweep.count", 0), "field 'sweep.count': expected a whole number"),
+        (
+            set_field("poses", {"source": "robot"}),
+            "field 'robot': expected a robot, for poses from source robot",
+        ),
+        (
+            set_field("poses", {"source": "stream", "adress": "h:1"}),
+            "field 'poses.adress': expected a key of a stream pose source",
+        ),
+        (
+            set_field("poses", {"source": "log", "file": "p.csv", "follow": "yes"}),
+            "field 'poses.follow': expected true or false",
+        ),
+        (set_field("robot", {"address": "h:1"}), "field 'robot.path': expected a list of one"),
+        (
+            set_field("robot", {"address": "nowhere", "path": [STEP]}),
+            "field 'robot.address': expected host:port",
+        ),
+        (
+            set_field("robot", {"address": "h:1", "path": [{"position_mm": [0, 0]}]}),
+            "field 'robot.path[0].position_mm'",
+        ),
+        (
+            set_field("robot", {"address": "h:1", "speed": 3, "path": [STEP]}),
+            "field 'robot.speed': expected a key of a tcp robot",
+        ),
+        (
+            set_field("robot", {"address": "h:1", "settle_s": -1, "path": [STEP]}),
+            "field 'robot.settle_s': expected a time >= 0 (s), got -1",
+        ),
         (set_field("sweeps", 3), "field 'sweeps'"),
     ],
 )
@@ -79,3 +114,16 @@ def test_fixed_pose_is_read_as_position_and_quaternion(tmp_path):
     )
     assert config.poses.pose == pytest.approx((1, 2, 3, 1, 0, 0, 0), abs=1e-12)
     assert config.poses.open().pose_at(123) == config.poses.pose
+
+
+def test_a_robot_path_sets_the_sweep_count_and_bounds_it(tmp_path):
+    def robot(count):
+        def edit(data):
+            data["robot"] = {"address": "127.0.0.1:30010", "path": [STEP, STEP]}
+            data["sweep"]["count"] = count
+
+        return edit
+
+    assert load_rig_config(playback_rig_file(tmp_path, robot(1))).sweeps == 1
+    with pytest.raises(FieldError, match=r"'sweep.count': expected at most the robot path's 2"):
+        load_rig_config(playback_rig_file(tmp_path, robot(3)))

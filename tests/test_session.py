@@ -68,6 +68,46 @@ def record_session(path: Path, sweeps: int = 2, *, close: bool = True) -> list[F
     return records
 
 
+def test_a_realtime_session_keeps_each_frames_clock_realtime_stamp_and_its_clocks(tmp_path):
+    """Format 3: t_realtime_ns beside t_ns (empty where unknown), kept across a resume, and
+    session.yaml's clocks as recorded."""
+    session = tmp_path / "s"
+    frame = {"sweep": 0, "laser": 0, "exposure_us": 1.0, "pose": POSE}
+    writer = SessionWriter(session, rig_name="r", cameras=CAMERAS, lasers=[0], realtime=True)
+    writer.set_clocks({"realtime_minus_monotonic_ns": 17, "poses": {"offset_ns": -4}})
+    writer.write_frame(image_for(0), camera="cam0", t_ns=10, t_realtime_ns=1_766_000_000, **frame)
+    writer.write_frame(image_for(1), camera="cam1", t_ns=11, **frame)
+    writer.close("aborted")
+    header = (session / "frames.csv").read_text().splitlines()[0]
+    assert header.startswith("seq,sweep,t_ns,t_realtime_ns,camera,")
+    with SessionWriter.resume(session) as resumed:
+        resumed.write_frame(image_for(2), camera="cam0", t_ns=20, t_realtime_ns=9, **{
+            **frame, "laser": -1})  # fmt: skip
+    reader = SessionReader(session)
+    assert reader.info["format_version"] == 3 and reader.complete
+    assert [f.t_realtime_ns for f in reader.frames] == [1_766_000_000, None, 9]
+    assert reader.clocks == {"realtime_minus_monotonic_ns": 17, "poses": {"offset_ns": -4}}
+
+
+def test_realtime_stamps_are_refused_where_the_session_has_no_room_or_they_are_not_integers(
+    tmp_path,
+):
+    frame = {"sweep": 0, "camera": "cam0", "laser": 0, "exposure_us": 1.0, "pose": POSE}
+    with SessionWriter(tmp_path / "grey", rig_name="r", cameras=CAMERAS, lasers=[0]) as writer:
+        with pytest.raises(SessionFormatError, match=r"t_realtime_ns: expected None: the sessi"):
+            writer.write_frame(image_for(0), t_ns=1, t_realtime_ns=5, **frame)
+    session = tmp_path / "live"
+    with SessionWriter(session, rig_name="r", cameras=CAMERAS, lasers=[0], realtime=True) as w:
+        w.write_frame(image_for(0), t_ns=1, t_realtime_ns=5, **frame)
+        with pytest.raises(SessionFormatError, match=r"t_realtime_ns: expected an integer"):
+            w.write_frame(image_for(0), t_ns=1, t_realtime_ns=5.5, **{**frame, "laser": -1})
+        w.write_frame(image_for(0), t_ns=2, t_realtime_ns=6, **{**frame, "laser": -1})
+    csv = session / "frames.csv"
+    csv.write_text(csv.read_text().replace(",1,5,cam0,", ",1,5s,cam0,"))
+    with pytest.raises(SessionFormatError, match=r"frames.csv line 2: t_realtime_ns: expected"):
+        SessionReader(session)
+
+
 def test_a_colour_session_holds_its_frames_and_says_where_they_came_from(tmp_path: Path):
     """BGR3 frames are stored in colour, byte for byte, in a version 2 session; an imported
     session marks its lossy source."""

@@ -20,6 +20,7 @@ from stripescan.drivers.pose_sources import Pose, PoseOutOfRange, PoseSource
 from stripescan.drivers.robots.pose_stream import PoseStream
 from stripescan.drivers.robots.robot_lines import RobotError, pose_fields
 from stripescan.drivers.session.session_format import format_error, pose_problem
+from stripescan.utils.validation import FieldError
 
 
 def pose_distance(a: Sequence[float], b: Sequence[float]) -> tuple[float, float]:
@@ -54,9 +55,9 @@ class Robot(ABC):
             ("poll_s", poll_s),
         ):
             if not value > 0:
-                raise ValueError(f"robot: {name}: expected a positive number, got {value!r}")
+                raise FieldError(name, "a positive number", value)
         if not settle_s >= 0:
-            raise ValueError(f"robot: settle_s: expected a time >= 0 (s), got {settle_s!r}")
+            raise FieldError("settle_s", "a time >= 0 (s)", settle_s)
         self.tolerance_mm = tolerance_mm
         self.tolerance_deg = tolerance_deg
         self.settle_s = settle_s

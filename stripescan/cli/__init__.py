@@ -19,6 +19,7 @@ from stripescan.cli import (
     demo_command,
     devices_command,
     emulate_board_command,
+    emulate_robot_command,
     import_command,
     info_command,
     model_command,
@@ -40,6 +41,7 @@ COMMANDS = (
     calibrate_command,
     devices_command,
     emulate_board_command,
+    emulate_robot_command,
 )
 """The subcommands, in the order ``--help`` lists them."""
 

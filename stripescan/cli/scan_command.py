@@ -40,6 +40,7 @@ def run(args: argparse.Namespace) -> int:
     from stripescan.config.rig_config import load_rig_config
     from stripescan.drivers.boards.laser_board import BoardError
     from stripescan.drivers.cameras.camera import CameraError
+    from stripescan.drivers.robots.robot_lines import RobotError
     from stripescan.workflows.scanning import BoardShutdown, Terminated, scan
 
     config = load_rig_config(args.rig)
@@ -62,7 +63,7 @@ def run(args: argparse.Namespace) -> int:
         return report_stop("scan", "interrupted", args.out, 130, shutdown)
     except Terminated:
         return report_stop("scan", "terminated", args.out, 143, shutdown)
-    except (BoardError, CameraError) as exc:
+    except (BoardError, CameraError, RobotError) as exc:
         return report_stop("scan", str(exc), args.out, 1, shutdown)
     except OSError as exc:
         if exc.errno not in STORAGE_FAULTS:

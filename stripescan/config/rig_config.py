@@ -8,7 +8,7 @@ Paths inside the file are relative to the file's folder. Layout (times in ms, ex
     lasers: [0, 1, 2]               # switched in this order in every sweep
     cameras:
     - id: cam0
-      backend: v4l2                 # a camera backend: playback | v4l2
+      backend: v4l2                 # a camera backend: playback | v4l2 | simulated
       device: /dev/v4l/by-id/usb-Example_Cam_0001-video-index0
       width: 640
       height: 480
@@ -31,7 +31,8 @@ keyword arguments of the backend's constructor (``CAMERA_BACKENDS`` and ``BOARD_
 the backends; ``stripescan.drivers.backends`` says how the options are read off them). So
 ``v4l2`` takes ``device`` and optionally ``open_attempts``, ``read_timeout_s``,
 ``stale_frames``, ``buffer_size``, ``reopen_delay_s``; ``playback`` takes ``session`` and
-optionally ``source_camera``, ``start_frame``; a board takes ``baudrate``, ``timeout_s``,
+optionally ``source_camera``, ``start_frame``; ``simulated`` takes ``scene`` and ``robot``
+(host:port) and optionally ``source_camera``, ``seed``; a board takes ``baudrate``, ``timeout_s``,
 ``retries``, ``watchdog_ms``, ``max_on_ms``, ``heartbeat_s``. A path option is relative to the
 rig file's folder. Pose sources: ``fixed`` (``pose``), ``log`` (``file``, a CSV
 ``t_ns,x,y,z,qx,qy,qz,qw``, and ``clock_offset_ns``; with ``follow: true`` the file is
@@ -361,8 +362,12 @@ def _read_robot(robot: FieldReader, folder: Path) -> RobotConfig:
     config = RobotConfig(backend, path, options)
     try:  # the backend checks its options when built (it connects only when opened)
         config.robot()
-    except ValueError as error:
-        robot.fail("backend", f"options a {backend} robot accepts", str(error))
+    except FieldError as error:
+        if error.field not in options:
+            raise
+        robot.fail(error.field, error.expected, error.got)
+    except ValueError as error:  # the address
+        robot.fail("address", "host:port", str(error))
     return config
 
 
