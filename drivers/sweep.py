@@ -145,12 +145,14 @@ class Sweeper:
         sweeps: int,
         progress: Callable[[int, int], None] | None = None,
         before_sweep: Callable[[int], None] | None = None,
+        after_sweep: Callable[[int], None] | None = None,
     ) -> int:
         """Record sweeps 0 … ``sweeps``-1 into ``writer``, skipping frames it already holds.
 
         Returns the number of frames written now; ``progress(done, total)`` is called after
         every sweep, skipped ones included; ``before_sweep(sweep)`` before each sweep that is
-        taken, with every laser off (moving the robot there).
+        taken (moving the robot there) and ``after_sweep(sweep)`` once its frames are written
+        (updating a model), both with every laser off.
         """
         written = 0
         done = writer.recorded
@@ -164,6 +166,8 @@ class Sweeper:
                 for taken in self.sweep(sweep, done):
                     self._write(writer, taken)
                     written += 1
+                if after_sweep is not None:
+                    after_sweep(sweep)
             if progress is not None:
                 progress(sweep + 1, sweeps)
         return written

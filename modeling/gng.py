@@ -145,17 +145,25 @@ class GrowingNeuralGas(ClusterMixin, BaseEstimator):
         (N,) non-negative and positive for at least 2 points, the relative probability of
         drawing each point (uniform when ``None``).
         """
+        return self._start(X, sample_weight, keep_generator=False)
+
+    def _start(
+        self, X: np.ndarray, sample_weight: np.ndarray | None, *, keep_generator: bool
+    ) -> GrowingNeuralGas:
+        """Two start nodes, then ``n_signals`` signals; the generator seeded anew unless
+        ``keep_generator`` (a network that forgot everything goes on with its draws)."""
         self._check_params()
-        x = validate_data(self, X, reset=True, dtype=np.float64, ensure_min_samples=2)
+        x = validate_data(self, X, reset=not keep_generator, dtype=np.float64, ensure_min_samples=2)
         weight = _check_weight(sample_weight, x.shape[0])
-        self._rng = np.random.default_rng(self.random_state)
+        if not keep_generator:
+            self._rng = np.random.default_rng(self.random_state)
         start = self._rng.choice(x.shape[0], size=2, replace=False, p=weight / weight.sum())
         self.nodes_ = x[start].copy()
         self.edges_ = np.zeros((0, 2), dtype=np.int64)
         self.edge_ages_ = np.zeros(0, dtype=np.int64)
         self.errors_ = np.zeros(2)
         self.n_signals_seen_ = 0
-        self._apply(x, weight, self._resolved_n_signals())
+        self._apply(x, weight, self.fit_signals())
         self._label(x)
         return self
 
@@ -177,7 +185,7 @@ class GrowingNeuralGas(ClusterMixin, BaseEstimator):
             if n_signals is not None:
                 self.n_signals = n_signals
             try:
-                return self.fit(X, sample_weight=sample_weight)
+                return self._start(X, sample_weight, keep_generator=hasattr(self, "_rng"))
             finally:
                 self.n_signals = saved
         self._check_params()
@@ -187,7 +195,7 @@ class GrowingNeuralGas(ClusterMixin, BaseEstimator):
             raise ValueError(
                 f"need 2 to max_nodes={self.max_nodes} nodes, have {self.nodes_.shape[0]}"
             )
-        count = self._resolved_n_signals() if n_signals is None else n_signals
+        count = self.fit_signals() if n_signals is None else n_signals
         if count < 0:
             raise ValueError(f"n_signals must be >= 0, got {count}")
         if not hasattr(self, "_rng"):
@@ -195,6 +203,40 @@ class GrowingNeuralGas(ClusterMixin, BaseEstimator):
         self._apply(x, weight, count)
         self._label(x)
         return self
+
+    def forget(self, X: np.ndarray, distance: float) -> int:
+        """Remove the nodes farther than ``distance`` (mm) from every point of ``X`` (N, D),
+        with their edges: what they described is gone (an obstacle taken away), and plain GNG
+        would never move them, since only winners move. Returns how many were removed.
+
+        The rest of the state is kept, so :meth:`partial_fit` continues it and inserts nodes
+        again up to ``max_nodes``; when fewer than two nodes would remain nothing the network
+        described is left, and it is unfitted, to start again from two nodes at the next
+        :meth:`partial_fit` (its generator going on from where it stood).
+        """
+        check_is_fitted(self)
+        x = validate_data(self, X, reset=False, dtype=np.float64)
+        if len(x) == 0:
+            far = np.ones(len(self.nodes_), dtype=bool)
+        else:
+            gap, _ = cKDTree(x).query(self.nodes_, distance_upper_bound=distance)
+            far = ~np.isfinite(gap)
+        removed = int(np.count_nonzero(far))
+        if removed == 0:
+            return 0
+        if len(self.nodes_) - removed < 2:
+            for name in ("nodes_", "edges_", "edge_ages_", "errors_", "node_labels_", "labels_"):
+                self.__dict__.pop(name, None)
+            return removed
+        keep = ~far
+        index = np.cumsum(keep) - 1
+        kept_edges = np.all(keep[self.edges_], axis=1)
+        self.nodes_ = self.nodes_[keep]
+        self.errors_ = self.errors_[keep]
+        self.edges_ = index[self.edges_[kept_edges]].astype(np.int64)
+        self.edge_ages_ = self.edge_ages_[kept_edges]
+        self.node_labels_ = self.node_labels_[keep]
+        return removed
 
     def nearest_node(self, X: np.ndarray) -> np.ndarray:
         """Index into ``nodes_`` of the nearest node (Euclidean) of each point (M, D) → (M,)."""
@@ -218,7 +260,9 @@ class GrowingNeuralGas(ClusterMixin, BaseEstimator):
         _, nearest = cKDTree(self.nodes_).query(x)
         self.labels_ = self.node_labels_[nearest]
 
-    def _resolved_n_signals(self) -> int:
+    def fit_signals(self) -> int:
+        """The signals :meth:`fit` runs: ``n_signals``, or ``2 * insertion_interval *
+        max_nodes`` when that is None."""
         if self.n_signals is None:
             return 2 * self.insertion_interval * self.max_nodes
         return self.n_signals

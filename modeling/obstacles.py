@@ -26,6 +26,10 @@ from stripescan.modeling.model_error import ModelError, modelling_error
 from stripescan.modeling.patches import complete_faces, model_graph
 from stripescan.modeling.primitives import MIN_POINTS, Primitive, fit_primitive
 
+FORGET_VOXELS = 2.0
+"""A continued network's node this many voxels from every point describes nothing there now:
+a node on a surface stands within about a voxel of its points (the mean of its signals)."""
+
 
 @dataclass(frozen=True, eq=False)
 class Obstacle:
@@ -190,6 +194,7 @@ def model_obstacles(
     gap_mm: float | None = None,
     min_points: int = 1,
     covered_mm: float = 10.0,
+    gng: GrowingNeuralGas | None = None,
 ) -> ObstacleModel:
     """Model the (N, 3) points (mm) with a GNG of at most ``n_nodes`` nodes, as the paper does.
 
@@ -208,10 +213,20 @@ def model_obstacles(
     ``min_points``: an object of fewer points is noise (an outlier voxel, say); its nodes get
     cluster -1 and it is no obstacle. ``covered_mm``: a point this near the mesh is covered
     (:class:`~modeling.model_error.ModelError`'s coverage; one voxel).
+
+    ``gng``: a network to continue rather than fit anew (a model that grows as the points do;
+    ``n_nodes``, ``random_state`` and ``gng_params`` are then its own): its nodes farther than
+    :data:`FORGET_VOXELS` times ``covered_mm`` from every point are forgotten, and it is
+    continued with ``partial_fit`` for its own ``n_signals``.
     """
     points = np.asarray(points_mm, dtype=np.float64)
-    gng = GrowingNeuralGas(n_nodes, random_state=random_state, **(gng_params or {}))
-    gng.fit(points, sample_weight=density)
+    if gng is None:
+        gng = GrowingNeuralGas(n_nodes, random_state=random_state, **(gng_params or {}))
+        gng.fit(points, sample_weight=density)
+    else:
+        if hasattr(gng, "nodes_"):
+            gng.forget(points, FORGET_VOXELS * covered_mm)
+        gng.partial_fit(points, sample_weight=density)
     nearest = gng.nearest_node(points)
     winners = np.zeros(len(gng.nodes_), dtype=bool)
     winners[nearest] = True

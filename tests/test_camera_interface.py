@@ -53,10 +53,12 @@ class Recorder(Camera):
 def test_backends_are_found_by_name():
     from stripescan.drivers.cameras.playback_camera import PlaybackCamera
     from stripescan.drivers.cameras.v4l2_camera import V4L2Camera
+    from stripescan.simulator.simulated_camera import SimulatedCamera
 
     assert CAMERA_BACKENDS.load("v4l2") is V4L2Camera
     assert CAMERA_BACKENDS.load("playback") is PlaybackCamera
-    assert set(CAMERA_BACKENDS) == {"v4l2", "playback"}
+    assert CAMERA_BACKENDS.load("simulated") is SimulatedCamera
+    assert set(CAMERA_BACKENDS) == {"v4l2", "playback", "simulated"}
 
 
 def test_an_unknown_backend_lists_the_choices():

@@ -425,3 +425,34 @@ def test_clone_params_and_fit_predict() -> None:
     assert len(set(labels[:60])) == 1 and len(set(labels[60:])) == 1 and labels[0] != labels[60]
     assert np.array_equal(twin.predict(blobs), labels)
     assert twin.set_params(max_nodes=10).max_nodes == 10
+
+
+def test_forget_removes_the_nodes_of_what_is_gone_and_partial_fit_grows_back() -> None:
+    points = _two_clusters(gap_mm=300.0)
+    gng = GrowingNeuralGas(40, insertion_interval=50, n_signals=8000, random_state=0).fit(points)
+    left = points[points[:, 0] < 150.0]  # the right ball is taken away
+    kept_before = gng.nodes_[gng.nodes_[:, 0] < 150.0]
+    removed = gng.forget(left, distance=20.0)
+    assert removed == 40 - len(gng.nodes_) > 0
+    # Only nodes far from every remaining point went (the gap's strays and the right ball's).
+    assert np.all(gng.nodes_[:, 0] < 150.0)
+    assert len(gng.nodes_) <= len(kept_before)
+    assert gng.edges_.max() < len(gng.nodes_) and len(gng.edge_ages_) == len(gng.edges_)
+    assert len(gng.errors_) == len(gng.nodes_)
+    seen = gng.n_signals_seen_
+    gng.partial_fit(left, n_signals=4000)
+    assert len(gng.nodes_) == 40 and gng.n_signals_seen_ == seen + 4000  # grown back, continued
+    assert np.all(np.abs(gng.nodes_).max(axis=1) < 25.0)  # all on the ball that is left
+
+
+def test_forgetting_everything_starts_again_from_two_nodes_with_the_draws_going_on() -> None:
+    points = _two_clusters(gap_mm=300.0)
+    gng = GrowingNeuralGas(10, insertion_interval=50, n_signals=1000, random_state=0).fit(points)
+    elsewhere = points + 5000.0
+    assert gng.forget(elsewhere, distance=20.0) == 10
+    assert not hasattr(gng, "nodes_")
+    gng.partial_fit(elsewhere, n_signals=1000)
+    again = GrowingNeuralGas(10, insertion_interval=50, n_signals=1000, random_state=0)
+    again.fit(elsewhere)
+    assert np.all(gng.nodes_[:, 0] > 4000.0)
+    assert not np.array_equal(gng.nodes_, again.nodes_)  # the generator went on, not reseeded

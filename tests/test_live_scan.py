@@ -6,6 +6,7 @@ CLOCK_REALTIME stamps and the measured offset between the robot's clock and the 
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -14,15 +15,26 @@ import yaml
 from scipy.spatial import cKDTree
 
 from stripescan.cli import main
+from stripescan.config.replay_config import ReplayConfig
+from stripescan.config.rig_config import load_rig_config
 from stripescan.drivers.emulator.board_emulator import BoardEmulator
 from stripescan.drivers.emulator.robot_emulator import RobotEmulator
 from stripescan.drivers.robots.robot import pose_distance
 from stripescan.drivers.session import SessionReader
 from stripescan.simulator.truth_files import read_true_stripes
+from stripescan.triangulation.ply import read_ply_fields
+from stripescan.workflows.obstacle_models import load_cad
+from stripescan.workflows.scanning import ModelSettings, scan
 from stripescan.workflows.session_triangulation import triangulate_session
 from tests.conftest import ROOT, SESSIONS
 
 FIXTURE = SESSIONS / "fig10"
+SCENE = ROOT / "fixtures" / "scenes" / "fig10.yaml"
+FULL_PATH = tuple(range(23))  # the fixture's sweeps: the whole Fig. 10 raster
+OLD_AXIS, NEW_AXIS = np.array([320.0, 420.0]), np.array([250.0, 700.0])  # the cylinder's, mm
+CUBE_XY = np.array([680.0, 480.0])
+# One node count keeps the model's update per sweep short.
+MODEL_CONFIG = replace(ReplayConfig(), model=replace(ReplayConfig().model, nodes=(100,)))
 LIVE_RIG = ROOT / "fixtures" / "rigs" / "fig10-live.yaml"
 SWEEPS = (0, 11, 22)  # of the Fig. 10 path: its ends and middle, 110 mm apart
 ROBOT_CLOCK_OFFSET_NS = 7_654_321_012_345  # the robot's clock runs this far ahead (ns)
@@ -32,13 +44,13 @@ def fixture_pose(sweep: int) -> tuple[float, ...]:
     return SessionReader(FIXTURE).sweeps()[sweep][0].pose
 
 
-def live_rig(tmp_path: Path, robot: str, sweeps=SWEEPS) -> Path:
-    """The live rig file with absolute paths, the robot at ``robot`` and the path through the
-    fixture's poses of ``sweeps``."""
+def live_rig(tmp_path: Path, robot: str, sweeps=SWEEPS, scene: Path = SCENE) -> Path:
+    """The live rig file with absolute paths, the robot at ``robot``, the path through the
+    fixture's poses of ``sweeps`` and the cameras rendering ``scene``."""
     data = yaml.safe_load(LIVE_RIG.read_text())
     data["calibration"] = str(FIXTURE / "calibration" / "rig.yaml")
     for camera in data["cameras"]:
-        camera["scene"] = str(ROOT / "fixtures" / "scenes" / "fig10.yaml")
+        camera["scene"] = str(scene)
         camera["robot"] = robot
     data["robot"]["address"] = robot
     data["robot"]["path"] = [
@@ -133,3 +145,71 @@ def test_a_robot_that_cannot_be_reached_leaves_no_session_and_the_lasers_off(tmp
             assert board.mask == 0
     assert status == 1 and not out.exists()
     assert "robot 127.0.0.1:9: cannot connect" in capsys.readouterr().err
+
+
+def test_an_object_moved_between_two_passes_leaves_the_model_and_is_found_where_it_now_is(
+    tmp_path,
+):
+    """The robot sweeps the Fig. 10 path out and back; while it turns, the cylinder is carried
+    from (320, 420) to (250, 700). After the return the model has no obstacle voxel where the
+    cylinder stood, and an object where it stands now, beside the cube that never moved."""
+    scene = tmp_path / "cell.yaml"
+    scene.write_text(SCENE.read_text())
+    moved = SCENE.read_text().replace(
+        "position_mm: [320, 420, 257]", "position_mm: [250, 700, 257]"
+    )
+    assert moved != SCENE.read_text()
+    seen_before: dict[str, np.ndarray] = {}
+    out = tmp_path / "session"
+
+    def carry_the_cylinder(index: int, _target) -> None:
+        if index == len(FULL_PATH):  # the return pass begins: the first pass's model is in
+            seen_before["obstacles"] = read_obstacles(out)
+            scene.write_text(moved)
+
+    with RobotEmulator(fixture_pose(0), on_move=carry_the_cylinder) as robot:
+        rig = live_rig(tmp_path, robot.address, FULL_PATH + FULL_PATH[::-1], scene=scene)
+        config = load_rig_config(rig)
+        model = ModelSettings(MODEL_CONFIG, load_cad(SCENE))
+        with BoardEmulator() as board:
+            summary = scan(config, out, board_port=board.device, model=model)
+            assert board.mask == 0
+    report = yaml.safe_load((out / "model" / "model.yaml").read_text())
+    assert report["sweep"] == 2 * len(FULL_PATH) - 1
+    before, after = seen_before["obstacles"], read_obstacles(out)
+    old_place = _near(before, OLD_AXIS), _near(after, OLD_AXIS)
+    new_place = _near(before, NEW_AXIS), _near(after, NEW_AXIS)
+    # The cylinder's top and front: ~250 voxels; seen through once, all but a few go free.
+    assert old_place[0] > 200 and old_place[1] < old_place[0] / 10, old_place
+    assert new_place[0] == 0 and new_place[1] > 200, new_place
+    # The objects: the cube and the cylinder where it now stands, each of over 1000 voxels.
+    # Where it stood, rays passed within 4 mm of most of its points once and freed them; a
+    # few fragments of its points and of stray points beside it were not passed near, and
+    # stay, none of more than 25 voxels (2 % of the cylinder).
+    (run,) = summary.model.modelling.runs
+    large = [o for o in run.model.obstacles if o.n_points > 1000]
+    assert len(large) == 2, [(o.n_points, o.centroid_mm) for o in run.model.obstacles]
+    for where in (NEW_AXIS, CUBE_XY):
+        assert sum(_holds(o, where) for o in large) == 1, where
+    assert not any(_holds(o, OLD_AXIS) for o in run.model.obstacles)
+    rest = [o.n_points for o in run.model.obstacles if o.n_points <= 1000]
+    assert all(n <= 25 for n in rest), rest
+
+
+def _holds(obstacle, xy: np.ndarray) -> bool:
+    """Whether the obstacle's bounding box spans the point ``xy`` (mm) in x and y."""
+    return bool(np.all((obstacle.bbox_min_mm[:2] <= xy) & (xy <= obstacle.bbox_max_mm[:2])))
+
+
+def read_obstacles(session: Path) -> np.ndarray:
+    """The obstacle voxels (M, 3) mm of the model in ``session``."""
+    points, _ = read_ply_fields(session / "model" / "obstacles.ply")
+    return points
+
+
+def _near(points: np.ndarray, axis_xy) -> int:
+    """How many of ``points`` (M, 3) stand within the cylinder's radius (75 mm) and a voxel and
+    a half of its axis at ``axis_xy``, and above its foot (z 40 mm up, clear of the plates it
+    stood on)."""
+    close = np.hypot(points[:, 0] - axis_xy[0], points[:, 1] - axis_xy[1]) < 75 + 15
+    return int(np.count_nonzero(close & (points[:, 2] > 40)))

@@ -48,10 +48,12 @@ class FreeSpace:
         lattice: Lattice,
         *,
         pad_voxels: int = PAD_VOXELS,
+        within: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> FreeSpace:
         """Count the voxels crossed by the rays from ``origins_mm`` (N, 3) — each point's
         camera centre — to ``points_mm`` (N, 3), both world frame, mm; the voxel a ray ends in
-        is not crossed. The box is the points' voxels padded by ``pad_voxels``."""
+        is not crossed. The box is the points' voxels padded by ``pad_voxels``, grown to hold
+        the box ``within`` (low, high voxel indices, inclusive) when given."""
         origins = _as_rays(origins_mm, "origins_mm")
         points = _as_rays(points_mm, "points_mm")
         if origins.shape != points.shape:
@@ -63,13 +65,20 @@ class FreeSpace:
             return cls(lattice, np.zeros(3, np.int64), np.zeros((0, 0, 0), np.int32))
         ijk = lattice.index(points)
         low = ijk.min(axis=0) - pad_voxels
-        shape = ijk.max(axis=0) + pad_voxels + 1 - low
+        high = ijk.max(axis=0) + pad_voxels
+        if within is not None:
+            low, high = np.minimum(low, within[0]), np.maximum(high, within[1])
+        shape = high + 1 - low
         misses = np.zeros(tuple(shape.tolist()), np.int32)
         corner = np.asarray(lattice.origin_mm) + low * lattice.voxel_mm
-        _carve(
+        trace_rays(
             (origins - corner) / lattice.voxel_mm,
             (points - corner) / lattice.voxel_mm,
             misses,
+            NO_CENTROIDS,
+            0.0,
+            0.0,
+            NO_PASSES,
         )
         return cls(lattice, low, misses)
 
@@ -149,15 +158,34 @@ def _as_rays(values: np.ndarray, name: str) -> np.ndarray:
     return array
 
 
+NO_CENTROIDS = np.zeros((0, 0, 0, 3))
+NO_PASSES = np.zeros((0, 0, 0), np.int32)
+
+
 @njit(cache=True)
-def _carve(origins: np.ndarray, ends: np.ndarray, misses: np.ndarray) -> None:
+def trace_rays(
+    origins: np.ndarray,
+    ends: np.ndarray,
+    misses: np.ndarray,
+    centroids: np.ndarray,
+    radius: float,
+    margin: float,
+    passes: np.ndarray,
+) -> None:
     """Add one to ``misses`` at each voxel the segment origins[r] → ends[r] crosses before the
     voxel it ends in; positions in voxel units from the box's low corner, the segment clipped
-    to the box [0, shape)."""
+    to the box [0, shape).
+
+    With ``centroids`` (nx, ny, nz, 3; nan where a voxel holds no point; zero-size for none),
+    also add one to ``passes`` at each crossed voxel whose centroid the segment passes within
+    ``radius`` of, more than ``margin`` before its end: a ray through where a measured point
+    was."""
     shape = misses.shape
+    tested = centroids.shape[0] > 0
     for r in range(len(ends)):
         o = origins[r]
         d = ends[r] - o
+        length = np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
         t0, t1 = 0.0, 1.0
         for a in range(3):
             if d[a] == 0.0:
@@ -166,7 +194,7 @@ def _carve(origins: np.ndarray, ends: np.ndarray, misses: np.ndarray) -> None:
             else:
                 ta, tb = -o[a] / d[a], (shape[a] - o[a]) / d[a]
                 t0, t1 = max(t0, min(ta, tb)), min(t1, max(ta, tb))
-        if t0 >= t1:
+        if t0 >= t1 or length == 0.0:
             continue
         cell = np.empty(3, np.int64)
         last = np.empty(3, np.int64)
@@ -187,6 +215,10 @@ def _carve(origins: np.ndarray, ends: np.ndarray, misses: np.ndarray) -> None:
                 t_delta[a] = -1.0 / d[a]
         while cell[0] != last[0] or cell[1] != last[1] or cell[2] != last[2]:
             misses[cell[0], cell[1], cell[2]] += 1
+            if tested and _passes_near(
+                centroids[cell[0], cell[1], cell[2]], o, d, length - margin, radius
+            ):
+                passes[cell[0], cell[1], cell[2]] += 1
             a = np.argmin(t_next)
             if t_next[a] >= t1:
                 break
@@ -194,3 +226,21 @@ def _carve(origins: np.ndarray, ends: np.ndarray, misses: np.ndarray) -> None:
             if cell[a] < 0 or cell[a] >= shape[a]:
                 break
             t_next[a] += t_delta[a]
+
+
+@njit(cache=True)
+def _passes_near(
+    centroid: np.ndarray, o: np.ndarray, d: np.ndarray, reach: float, radius: float
+) -> bool:
+    """Whether the ray from ``o`` along ``d`` passes within ``radius`` of ``centroid`` (nan:
+    no point there) less than ``reach`` along it."""
+    if np.isnan(centroid[0]):
+        return False
+    c = centroid - o
+    along = (c[0] * d[0] + c[1] * d[1] + c[2] * d[2]) / np.sqrt(
+        d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
+    )
+    if along >= reach:
+        return False
+    square = c[0] * c[0] + c[1] * c[1] + c[2] * c[2] - along * along
+    return square < radius * radius

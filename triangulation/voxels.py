@@ -185,6 +185,17 @@ class VoxelGrid:
             lattice=self.lattice,
         )
 
+    def discard(self, ijk: np.ndarray) -> int:
+        """Forget the voxels ``ijk`` (M, 3) — their hits and positions — as if none of their
+        points had come (a voxel seen empty since); returns how many were held."""
+        self._settle()
+        table = self._settled
+        drop = np.isin(table.keys, _pack(np.asarray(ijk, dtype=np.int64).reshape(-1, 3)))
+        self._points -= int(table.hits[drop].sum())
+        keep = ~drop
+        self._settled = _Table(table.keys[keep], table.hits[keep], table.sums[keep])
+        return int(np.count_nonzero(drop))
+
     @property
     def points(self) -> int:
         """How many points have been accumulated (inside the bounds)."""

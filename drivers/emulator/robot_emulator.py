@@ -6,7 +6,9 @@ clock (CLOCK_MONOTONIC plus ``clock_offset_ns``: a controller whose clock is its
 real one's is), and it answers the protocol's requests. A ``move_to`` starts a motion from
 wherever the flange is, position along a straight line and rotation by SLERP, at
 ``speed_mm_s`` and ``speed_deg_s`` (the slower one sets the duration), with a smooth start and
-stop. Every accepted target is kept in :meth:`moves`.
+stop. Every accepted target is kept in :meth:`moves`, and ``on_move(index, target)``, when
+given, is called as each is accepted, before the flange starts to move (a test moves an
+object in the simulated cell there, while the robot is away).
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ import socket
 import socketserver
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from types import TracebackType
 
@@ -66,6 +68,7 @@ class RobotEmulator:
         speed_mm_s: float = 250.0,
         speed_deg_s: float = 60.0,
         clock_offset_ns: int = DEFAULT_CLOCK_OFFSET_NS,
+        on_move: Callable[[int, Pose], None] | None = None,
     ) -> None:
         problem = pose_problem(tuple(start_pose))
         if problem is not None:
@@ -76,6 +79,7 @@ class RobotEmulator:
         self.period_s = 1.0 / rate_hz
         self.speed_mm_s, self.speed_deg_s = speed_mm_s, speed_deg_s
         self.clock_offset_ns = int(clock_offset_ns)
+        self.on_move = on_move
         pose = tuple(float(v) for v in start_pose)
         self._motion = _Motion(time.monotonic_ns(), 0, pose, pose)  # type: ignore[arg-type]
         self._lock = threading.Lock()
@@ -110,9 +114,11 @@ class RobotEmulator:
 
     def move_to(self, pose: Sequence[float]) -> None:
         """Start a motion to ``pose`` from where the flange is now."""
+        target = tuple(float(v) for v in pose)
+        if self.on_move is not None:
+            self.on_move(len(self._moves), target)  # type: ignore[arg-type]
         now = time.monotonic_ns()
         start = self.pose_now(now)
-        target = tuple(float(v) for v in pose)
         distance_mm, angle_deg = pose_distance(start, target)
         seconds = max(distance_mm / self.speed_mm_s, angle_deg / self.speed_deg_s)
         # Smoothstep peaks at 1.5 times the mean speed: stretch the move to keep the peak.

@@ -28,6 +28,7 @@ SESSION_YAML = "session.yaml"
 FRAMES_CSV = "frames.csv"
 CALIBRATION_DIR = "calibration"
 TRUTH_DIR = "truth"
+MODEL_DIR = "model"  # the model grown during a scan (stripescan.workflows.live_model)
 
 POSE_COLUMNS = tuple("x y z qx qy qz qw".split())  # x y z (mm) qx qy qz qw: T_world_flange
 FRAMES_COLUMNS = ("seq", "sweep", "t_ns", "t_realtime_ns", "camera", "laser", "exposure_us",
@@ -53,7 +54,7 @@ COLOUR_FORMATS = ("BGR3",)
 # A camera id names a folder and a frames.csv field, so it must be a safe file name without
 # commas, and it must not shadow the session's own folders.
 _CAMERA_ID = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]*")
-_RESERVED_IDS = (CALIBRATION_DIR, TRUTH_DIR)
+_RESERVED_IDS = (CALIBRATION_DIR, TRUTH_DIR, MODEL_DIR)
 
 # Robot controllers report quaternions rounded to a few decimals; 1e-4 accepts those and still
 # catches a pose with a missing or swapped component.

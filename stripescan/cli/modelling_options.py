@@ -1,4 +1,4 @@
-"""The options the commands that model share (replay, model, demo, triangulate): the CAD, the
+"""The options the commands that model share (replay, model, demo, triangulate, scan): the CAD, the
 node counts, the voxel size, the replay configuration, and replaying one session in this
 process."""
 
@@ -15,7 +15,8 @@ if TYPE_CHECKING:
     from stripescan.config.replay_config import ReplayConfig
 
 
-def add_modelling_arguments(parser: argparse.ArgumentParser) -> None:
+def add_modelling_arguments(parser: argparse.ArgumentParser, *, quiet: bool = True) -> None:
+    """``--cad`` and ``--nodes``, and ``--quiet`` unless the command has its own."""
     parser.add_argument(
         "--cad", type=Path, metavar="SCENE.yaml", help="the known structure (role: cad shapes)"
     )
@@ -25,7 +26,8 @@ def add_modelling_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="N,N,...",
         help="GNG node counts (default: the configuration's, 250)",
     )
-    parser.add_argument("--quiet", action="store_true", help="no progress or summary")
+    if quiet:
+        parser.add_argument("--quiet", action="store_true", help="no progress or summary")
 
 
 def voxel_size_mm(text: str) -> float:

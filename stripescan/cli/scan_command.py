@@ -6,6 +6,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from stripescan.cli.modelling_options import add_modelling_arguments, replay_config
+
 
 def add_parser(commands: argparse._SubParsersAction) -> None:
     parser = commands.add_parser(
@@ -30,6 +32,15 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
         help="complete a session that was cut off, from its first missing frame",
     )
     parser.add_argument("--quiet", action="store_true", help="no progress bar on stderr")
+    parser.add_argument(
+        "--model",
+        action="store_true",
+        help="grow the obstacle model after every sweep, into SESSION/model/",
+    )
+    parser.add_argument(
+        "--config", type=Path, metavar="CONFIG.yaml", help="stage parameters of the model"
+    )
+    add_modelling_arguments(parser, quiet=False)
     parser.set_defaults(run=run)
 
 
@@ -44,6 +55,14 @@ def run(args: argparse.Namespace) -> int:
     from stripescan.workflows.scanning import BoardShutdown, Terminated, scan
 
     config = load_rig_config(args.rig)
+    model = None
+    if args.model:
+        from stripescan.workflows.obstacle_models import load_cad
+        from stripescan.workflows.scanning import ModelSettings
+
+        model = ModelSettings(replay_config(args), None if args.cad is None else load_cad(args.cad))
+    elif args.config is not None or args.cad is not None or args.nodes is not None:
+        raise ValueError("--config, --cad and --nodes set up the model: give --model too")
     # A closed terminal (SIGHUP) switches the lasers off as SIGTERM does, not kill outright.
     # The try holds the handlers' whole block, so a stop the moment they are set is caught;
     # after a stop every stop signal is ignored, so a second cannot break off the report.
@@ -58,6 +77,7 @@ def run(args: argparse.Namespace) -> int:
                 board_port=args.board,
                 progress=ProgressBar("sweeps", quiet=args.quiet),
                 shutdown=shutdown,
+                model=model,
             )
     except KeyboardInterrupt:
         return report_stop("scan", "interrupted", args.out, 130, shutdown)
@@ -74,4 +94,11 @@ def run(args: argparse.Namespace) -> int:
         f"{summary.path}: {verb} {summary.frames_written} frames in {summary.seconds:.1f} s; "
         f"{summary.frames_total} frames in {summary.sweeps} sweeps"
     )
+    if summary.model is not None:
+        latest = summary.model
+        objects = ", ".join(f"{n} nodes: {k}" for n, k in latest.objects().items())
+        print(
+            f"{summary.path / 'model'}: after sweep {latest.sweep}, {latest.voxels} voxels, "
+            f"{int(latest.modelling.obstacle.sum())} obstacle voxels; objects {objects}"
+        )
     return 0

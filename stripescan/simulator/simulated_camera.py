@@ -6,7 +6,9 @@ flange pose the robot at ``robot`` (host:port, the JSON-lines protocol, e.g. the
 emulator) reports at the moment of the grab. So a scan with a simulated robot and simulated
 cameras sees what a real rig would: frames taken while the robot moves show it moving, and
 the poses the scan records must come from the robot's stream at the frames' times to agree
-with the images. Frame times are CLOCK_MONOTONIC ns, as a V4L2 camera's.
+with the images. Frame times are CLOCK_MONOTONIC ns, as a V4L2 camera's. The scene file is
+read again whenever it changes, so that a test can move an object in the cell while the robot
+is away.
 """
 
 from __future__ import annotations
@@ -65,6 +67,17 @@ class SimulatedCamera(Camera):
         """Build the scene's renderer and connect to the robot; CameraError naming either."""
         if self._renderer is not None:
             return
+        self._load_scene()
+        try:
+            self.robot.open()
+        except RobotError as error:
+            raise CameraError(f"simulated camera {self.id!r}: {error}") from error
+        self._seq, self._grabbed = 0, None
+
+    def _load_scene(self) -> None:
+        """Read the scene file and build its renderer; the file's state is kept, to see when
+        it changes."""
+        self._scene_state = self._file_state()
         scene = load_scene(self.scene_path)
         rig = read_sim_rig(scene.source, scene.rig)
         names = [camera.name for camera in rig.cameras]
@@ -77,12 +90,12 @@ class SimulatedCamera(Camera):
         self._model = rig.cameras[self._index]
         self._imaging = read_imaging(scene.source, scene.imaging)
         self._seed_base = scene.seed if self.seed is None else self.seed
-        try:
-            self.robot.open()
-        except RobotError as error:
-            raise CameraError(f"simulated camera {self.id!r}: {error}") from error
         self._renderer = Renderer(scene, rig, self._imaging)
-        self._seq, self._grabbed, self._cast = 0, None, None
+        self._cast = None
+
+    def _file_state(self) -> tuple[int, int]:
+        status = self.scene_path.stat()
+        return status.st_mtime_ns, status.st_size
 
     def close(self) -> None:
         self.robot.close()
@@ -114,6 +127,8 @@ class SimulatedCamera(Camera):
     def grab(self) -> None:
         """Note the time and ask the robot where the flange is now."""
         self._require_open()
+        if self._file_state() != self._scene_state:
+            self._load_scene()
         t_ns = time.monotonic_ns()
         try:
             _, pose = read_pose(self.robot.request("pose"), f"robot {self.robot.address} pose")

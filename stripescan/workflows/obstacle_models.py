@@ -13,7 +13,7 @@ from __future__ import annotations
 import hashlib
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from functools import partial
 from pathlib import Path
@@ -25,7 +25,8 @@ from stripescan.config.replay_config import ReplayConfig
 from stripescan.config.scene import load_scene
 from stripescan.modeling.cad import CadModel, subtract_cad
 from stripescan.modeling.density import plane_fit_density
-from stripescan.modeling.graph_objects import SpaceEvidence
+from stripescan.modeling.gng import GrowingNeuralGas
+from stripescan.modeling.graph_objects import RayCrossings, SpaceEvidence
 from stripescan.modeling.mesh_export import (
     cluster_colours,
     write_model_mesh,
@@ -40,7 +41,7 @@ from stripescan.modeling.planning_scene import (
 )
 from stripescan.modeling.volumes import obstacle_volumes
 from stripescan.report.replay_report import error_table, modelling_report
-from stripescan.triangulation.free_space import FREE_SPACE_PLY, FreeSpace, read_free_space_ply
+from stripescan.triangulation.free_space import FREE_SPACE_PLY, read_free_space_ply
 from stripescan.triangulation.ply import read_ply_fields
 from stripescan.utils.atomic_files import write_text_atomic
 from stripescan.utils.yaml_text import write_yaml
@@ -95,13 +96,17 @@ def model_voxels(
     config: ReplayConfig,
     *,
     voxel_mm: float,
-    free_space: FreeSpace | None = None,
+    free_space: RayCrossings | None = None,
     progress: Callable[[int, int], None] | None = None,
+    networks: Mapping[int, GrowingNeuralGas] | None = None,
 ) -> Modelling:
     """Run the modelling stages on voxel points (M, 3) mm of ``voxel_mm`` voxels; ``cad`` None
     takes every voxel as an obstacle voxel; ``free_space`` the voxels the cameras saw empty
-    (None: the objects are what edge ageing leaves). ``progress`` is called with (done, total)
-    node counts."""
+    (a :class:`FreeSpace`, or the free voxels of an occupancy map; None: the objects are what
+    edge ageing leaves). ``progress`` is called with (done, total) node counts.
+
+    ``networks``: by node count, a GNG to continue (for its own ``n_signals``) instead of one
+    fitted anew: the model that grows during a scan (see :func:`model_obstacles`)."""
     points = np.asarray(points_mm, dtype=np.float64).reshape(-1, 3)
     seconds: dict[str, float] = {}
     notes: list[str] = []
@@ -149,10 +154,11 @@ def model_voxels(
     )
     runs = []
     for done, n_nodes in enumerate(config.model.nodes, start=1):
+        gng = None if networks is None else networks[n_nodes]
         if nothing:
             runs.append(ModelRun(n_nodes, None, 0.0, "no obstacles to model"))
         else:
-            runs.append(_run(obstacles, n_nodes, fit))
+            runs.append(_run(obstacles, n_nodes, partial(fit, gng=gng)))
         if progress is not None:
             progress(done, len(config.model.nodes))
     seconds["gng"] = sum(run.seconds for run in runs)

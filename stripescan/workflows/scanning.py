@@ -15,6 +15,7 @@ host dies outright, the board's watchdog switches the lasers off.
 from __future__ import annotations
 
 import time
+from collections import Counter
 from collections.abc import Callable
 from contextlib import ExitStack
 from dataclasses import dataclass
@@ -27,6 +28,7 @@ from stripescan.calibration.rig_calibration import (
     rig_calibration_writer,
     save_rig_calibration,
 )
+from stripescan.config.replay_config import ReplayConfig
 from stripescan.config.rig_config import CameraConfig, RigConfig
 from stripescan.drivers.cameras.camera import Camera
 from stripescan.drivers.pose_sources import PoseSource
@@ -34,6 +36,8 @@ from stripescan.drivers.robots.robot import Robot
 from stripescan.drivers.session import CameraSpec, SessionReader, SessionWriter
 from stripescan.drivers.session.session_format import format_error
 from stripescan.drivers.sweep import Sweeper
+from stripescan.modeling.cad import CadModel
+from stripescan.workflows.live_model import LiveModel, SweepModel
 
 
 class Terminated(BaseException):
@@ -51,8 +55,18 @@ class BoardShutdown:
 
 
 @dataclass(frozen=True)
+class ModelSettings:
+    """What the model grown during a scan is made with: the replay configuration and the known
+    structure (None: every voxel is an obstacle voxel)."""
+
+    config: ReplayConfig
+    cad: CadModel | None
+
+
+@dataclass(frozen=True)
 class ScanSummary:
-    """What one run of :func:`scan` did."""
+    """What one run of :func:`scan` did; ``model`` is the grown model after the last sweep
+    (None without one)."""
 
     path: Path
     sweeps: int
@@ -60,6 +74,7 @@ class ScanSummary:
     frames_total: int
     resumed: bool
     seconds: float
+    model: SweepModel | None = None
 
 
 def scan(
@@ -71,12 +86,16 @@ def scan(
     board_port: str | None = None,
     progress: Callable[[int, int], None] | None = None,
     shutdown: BoardShutdown | None = None,
+    model: ModelSettings | None = None,
 ) -> ScanSummary:
     """Record ``sweeps`` sweeps (default: the rig file's count, or all of a playback recording)
     into a new session at ``out``, or with ``resume`` complete a session that was cut off.
 
     ``board_port`` overrides the rig file's board port (a device path or pyserial URL);
     ``shutdown``, when given, learns whether the board acknowledged the lasers off at the end.
+    With ``model``, the model grows after every sweep and is written into SESSION/model/
+    (:mod:`~stripescan.workflows.live_model`); a resumed scan first takes in the sweeps the
+    session already holds.
     """
     out = Path(out)
     cameras = [camera.camera() for camera in config.cameras]
@@ -110,6 +129,14 @@ def scan(
         else:
             writer = stack.enter_context(_new_session(config, out, specs))
         writer.set_clocks(_clocks(poses))
+        live = None
+        if model is not None:
+            live = LiveModel(out, model.config, cad=model.cad, sweeps=count)
+            # A sweep cut off part way is taken in once the sweeper has completed it.
+            frames = Counter(sweep for sweep, _, _ in writer.recorded)
+            whole = len(cameras) * (len(config.lasers) + 1)
+            for sweep in sorted(s for s, n in frames.items() if n == whole):
+                live.update(sweep)
         sweeper = Sweeper(
             cameras,
             board,
@@ -119,7 +146,11 @@ def scan(
             interval_s=config.interval_s,
         )
         written = sweeper.record(
-            writer, count, progress, None if robot is None else partial(_go_to, robot, config)
+            writer,
+            count,
+            progress,
+            before_sweep=None if robot is None else partial(_go_to, robot, config),
+            after_sweep=None if live is None else live.update,
         )
         board.disarm()
     return ScanSummary(
@@ -129,6 +160,7 @@ def scan(
         frames_total=sum(already.values()) + written,
         resumed=resume,
         seconds=time.monotonic() - start,
+        model=None if live is None else live.latest,
     )
 
 
