@@ -19,6 +19,7 @@ from benchmarks.figures import Figure
 MODULES = (
     "benchmarks.bench_simulator",
     "benchmarks.bench_drivers",
+    "benchmarks.bench_live",
     "benchmarks.bench_voxels",
     "benchmarks.bench_stripes",
     "benchmarks.bench_fabscan",
@@ -58,6 +59,14 @@ SUMMARY = (
     ),
     ("Table 1, 250 nodes, point to mesh (mm; baseline the paper)", "model_fig10_250_point_to_mesh"),
     ("replay of Fig. 10, total (s)", "replay_fig10_total"),
+    (
+        "live model update per sweep (ms; baseline a fit from scratch)",
+        "live_model_update_per_sweep",
+    ),
+    (
+        "live model after the last sweep, 250 nodes (mm; baseline the replay's 8 seeds)",
+        "live_model_fig10_250_paper_measure",
+    ),
     ("  triangulation (s)", "replay_fig10_triangulation"),
     ("  CAD subtraction (s)", "replay_fig10_cad"),
     ("  density (s)", "replay_fig10_density"),

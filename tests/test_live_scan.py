@@ -64,7 +64,8 @@ def live_rig(tmp_path: Path, robot: str, sweeps=SWEEPS, scene: Path = SCENE) -> 
 
 @pytest.fixture(scope="module")
 def live_session(tmp_path_factory) -> tuple[Path, RobotEmulator, float]:
-    """A live scan of three sweeps of the Fig. 10 path, the robot starting 200 mm off it."""
+    """A live scan of three sweeps of the Fig. 10 path, the robot starting 200 mm off it, its
+    model grown at 50 nodes."""
     tmp = tmp_path_factory.mktemp("live")
     start = (200.0, 100.0, 1100.0, *fixture_pose(0)[3:])
     with RobotEmulator(start, clock_offset_ns=ROBOT_CLOCK_OFFSET_NS) as robot:
@@ -73,7 +74,7 @@ def live_session(tmp_path_factory) -> tuple[Path, RobotEmulator, float]:
         with BoardEmulator() as board:
             started = time.monotonic()
             status = main(["scan", "--rig", str(rig), "--board", board.device, "--out", str(out),
-                           "--quiet"])  # fmt: skip
+                           "--quiet", "--model", "--cad", str(SCENE), "--nodes", "50"])  # fmt: skip
             seconds = time.monotonic() - started
             assert status == 0
             assert board.mask == 0
@@ -130,6 +131,22 @@ def test_the_live_images_triangulate_onto_the_scene_where_the_recorded_poses_say
         assert len(measured) > 2000
         distance, _ = cKDTree(truth.points_mm[true_sweep == sweep]).query(measured)
         assert np.median(distance) < 0.5 and np.percentile(distance, 95) < 2.0
+
+
+def test_the_scan_grows_its_model_into_the_session(live_session, capsys):
+    out, _, _ = live_session
+    report = yaml.safe_load((out / "model" / "model.yaml").read_text())
+    assert report["sweep"] == len(SWEEPS) - 1 == report["sweeps_planned"] - 1
+    assert report["voxels"] > 500 and report["models"][0]["requested_nodes"] == 50
+    assert (out / "model" / "model-50.ply").is_file()
+    assert SessionReader(out).complete  # the model's folder is no part of the recording
+
+
+def test_model_options_without_model_are_refused(tmp_path, capsys):
+    rig = live_rig(tmp_path, "127.0.0.1:9")
+    status = main(["scan", "--rig", str(rig), "--out", str(tmp_path / "s"), "--nodes", "50"])
+    assert status == 2 and not (tmp_path / "s").exists()
+    assert "give --model too" in capsys.readouterr().err
 
 
 def test_a_robot_that_cannot_be_reached_leaves_no_session_and_the_lasers_off(tmp_path, capsys):
