@@ -27,11 +27,13 @@ def test_every_subcommand_has_help(capsys):
         assert f"usage: stripescan {name}" in capsys.readouterr().out
 
 
-def test_console_script_runs():
+@pytest.mark.parametrize("module", ["stripescan", "stripescan.cli"])
+def test_the_command_runs_as_a_module(module):
     result = subprocess.run(
-        [sys.executable, "-m", "stripescan.cli", "--help"], capture_output=True, text=True
+        [sys.executable, "-m", module, "--help"], capture_output=True, text=True
     )
     assert result.returncode == 0 and "simulate" in result.stdout
+    assert "usage: stripescan" in result.stdout
 
 
 def test_simulate_then_info(tmp_path, capsys):

@@ -23,7 +23,8 @@ def test_bundled_rig_files_load():
     assert live.sweeps == len(live.robot.path) == 23
     assert live.robot.robot().stream.address == "127.0.0.1:30010"
     bench = load_rig_config(RIGS / "bench-v4l2.yaml")
-    assert bench.cameras[0].options["device"].startswith("/dev/v4l/by-path/")
+    assert bench.cameras[0].options["device"].startswith("/dev/v4l/by-id/")
+    assert bench.board.port.startswith("/dev/serial/by-id/")
     assert bench.board.dialect == "horus" and bench.sweeps == 20
     assert bench.settle_s == pytest.approx(0.04)
 

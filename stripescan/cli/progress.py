@@ -1,4 +1,9 @@
-"""A one-line progress bar on stderr for the long stages of the commands."""
+"""Progress of the long stages of the commands on stderr, through tqdm.
+
+On a terminal it is tqdm's bar, redrawn in place. Anywhere else (a log file, a pipe, CI) a
+redrawn line would leave a run of carriage returns, so the same text, tqdm's own, is written
+as plain lines: one every ``line_interval_s`` seconds, and one at the end.
+"""
 
 from __future__ import annotations
 
@@ -6,13 +11,12 @@ import sys
 import time
 from typing import TextIO
 
+from tqdm import tqdm
+
 
 class ProgressBar:
-    """Call with (done, total) to redraw ``label [#####.....] done/total  elapsed, eta``.
-
-    Redraws at most every ``min_interval_s`` (s) except for the last step, which ends the line.
-    Silent when ``quiet``.
-    """
+    """Call with (done, total) to show ``label`` at ``done`` of ``total``; silent when
+    ``quiet``. ``stream`` defaults to stderr; whether it is a terminal picks the form."""
 
     def __init__(
         self,
@@ -20,30 +24,43 @@ class ProgressBar:
         *,
         quiet: bool = False,
         stream: TextIO | None = None,
-        width: int = 30,
-        min_interval_s: float = 0.1,
+        line_interval_s: float = 5.0,
     ) -> None:
         self.label = label
         self.quiet = quiet
         self.stream = sys.stderr if stream is None else stream
-        self.width = width
-        self.min_interval_s = min_interval_s
+        self.line_interval_s = line_interval_s
+        self.terminal = _is_terminal(self.stream)
+        self._bar: tqdm | None = None
         self._start = time.monotonic()
-        self._drawn = float("-inf")
+        self._written = float("-inf")
 
     def __call__(self, done: int, total: int) -> None:
         if self.quiet:
             return
-        now = time.monotonic()
-        finished = done >= total
-        if not finished and now - self._drawn < self.min_interval_s:
+        if self.terminal:
+            self._draw(done, total)
             return
-        self._drawn = now
-        fraction = done / total if total else 1.0
-        filled = round(self.width * fraction)
-        elapsed = now - self._start
-        eta = f", {elapsed / fraction - elapsed:.0f} s left" if 0 < fraction < 1 else ""
-        bar = "#" * filled + "." * (self.width - filled)
-        self.stream.write(f"\r{self.label} [{bar}] {done}/{total}  {elapsed:.1f} s{eta}")
-        self.stream.write("\n" if finished else "")
+        now = time.monotonic()
+        if done < total and now - self._written < self.line_interval_s:
+            return
+        self._written = now
+        line = tqdm.format_meter(done, total, now - self._start, prefix=self.label, ncols=0)
+        self.stream.write(line + "\n")
         self.stream.flush()
+
+    def _draw(self, done: int, total: int) -> None:
+        if self._bar is None:
+            self._bar = tqdm(total=total, desc=self.label, file=self.stream, leave=True)
+        self._bar.total = total
+        self._bar.update(done - self._bar.n)
+        if done >= total:
+            self._bar.close()
+            self._bar = None
+
+
+def _is_terminal(stream: TextIO) -> bool:
+    try:
+        return stream.isatty()
+    except (AttributeError, ValueError):  # no isatty, or closed
+        return False
