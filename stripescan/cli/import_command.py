@@ -58,6 +58,32 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
     _add_output(images)
     images.set_defaults(run=run_images)
 
+    recording = formats.add_parser(
+        "mcap",
+        help="an MCAP recording of ROS 2 images, /tf and the laser state",
+        description="RECORDING.mcap holds each camera's sensor_msgs/Image topic (mono8, bgr8 "
+        "or rgb8), /tf with the world -> flange transforms (the poses, interpolated to each "
+        "image's stamp) and a std_msgs/Int32 topic saying which laser was lit (-1: none), as "
+        "stripescan export writes them; RIG.yaml is the rig's calibration, its camera names "
+        "the session's.",
+    )
+    recording.add_argument("recording", type=Path, metavar="RECORDING.mcap")
+    recording.add_argument("--calibration", type=Path, required=True, metavar="RIG.yaml")
+    recording.add_argument(
+        "--topic",
+        action="append",
+        default=[],
+        metavar="CAMERA=TOPIC",
+        help="a camera's image topic (default /CAMERA/image_raw); repeat for each camera",
+    )
+    recording.add_argument(
+        "--laser-topic", default="/stripescan/laser", help="the laser state's topic"
+    )
+    recording.add_argument("--world-frame", default="world", help="the poses' parent frame")
+    recording.add_argument("--flange-frame", default="flange", help="the poses' child frame")
+    _add_output(recording)
+    recording.set_defaults(run=run_mcap)
+
 
 def _add_output(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
@@ -71,11 +97,11 @@ def _add_output(parser: argparse.ArgumentParser) -> None:
 
 
 def _report(summary) -> int:
-    camera = summary.camera
-    print(
-        f"{summary.path}: {summary.frames} frames in {summary.sweeps} sweeps, camera "
+    cameras = ", ".join(
         f"{camera.id} {camera.width}x{camera.height} {camera.pixel_format}"
+        for camera in summary.cameras
     )
+    print(f"{summary.path}: {summary.frames} frames in {summary.sweeps} sweeps, camera {cameras}")
     return 0
 
 
@@ -104,6 +130,29 @@ def run_images(args: argparse.Namespace) -> int:
         camera_info=args.camera_info,
         planes=args.planes,
         orientation=args.orientation,
+        progress=ProgressBar("frames", quiet=args.quiet),
+    )
+    return _report(summary)
+
+
+def run_mcap(args: argparse.Namespace) -> int:
+    from stripescan.cli.progress import ProgressBar
+    from stripescan.interop.mcap_import import import_mcap
+
+    topics = {}
+    for item in args.topic:
+        camera, _, topic = item.partition("=")
+        if not camera or not topic.startswith("/"):
+            raise ValueError(f"--topic: expected CAMERA=/topic, got {item!r}")
+        topics[camera] = topic
+    summary = import_mcap(
+        args.recording,
+        args.out,
+        calibration=args.calibration,
+        topics=topics or None,
+        laser_topic=args.laser_topic,
+        world_frame=args.world_frame,
+        flange_frame=args.flange_frame,
         progress=ProgressBar("frames", quiet=args.quiet),
     )
     return _report(summary)
