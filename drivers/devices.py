@@ -14,7 +14,6 @@ import errno
 import fcntl
 import os
 import re
-import struct
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,23 +21,22 @@ from typing import Any
 
 from serial.tools import list_ports
 
-# struct v4l2_capability: driver[16], card[32], bus_info[32], u32 version, u32 capabilities,
-# u32 device_caps, u32 reserved[3].
-_CAPABILITY = struct.Struct("=16s32s32sIII12x")
+from stripescan.drivers.cameras.v4l2_ioctl import (
+    CAPABILITY,
+    VIDIOC_QUERYCAP,
+    Control,
+    FrameSize,
+    PixelFormat,
+    controls,
+    frame_sizes,
+    open_ioctl,
+    pixel_formats,
+)
+from stripescan.drivers.session.session_format import PIXEL_FORMATS
 
 V4L2_CAP_VIDEO_CAPTURE = 0x00000001
 V4L2_CAP_VIDEO_CAPTURE_MPLANE = 0x00001000
 V4L2_CAP_DEVICE_CAPS = 0x80000000
-
-_IOC_READ = 2
-
-
-def _ior(kind: str, number: int, size: int) -> int:
-    """Linux's _IOR(): the request number of an ioctl that reads ``size`` bytes."""
-    return (_IOC_READ << 30) | (size << 16) | (ord(kind) << 8) | number
-
-
-VIDIOC_QUERYCAP = _ior("V", 0, _CAPABILITY.size)
 
 _VIDEO_NODE = re.compile(r"video([0-9]+)")
 
@@ -69,9 +67,19 @@ class Capability:
 
 
 @dataclass(frozen=True)
+class CameraModes:
+    """What a capture node offers: its pixel formats, each with its frame sizes and rates,
+    and its controls."""
+
+    formats: tuple[tuple[PixelFormat, tuple[FrameSize, ...]], ...]
+    controls: tuple[Control, ...]
+
+
+@dataclass(frozen=True)
 class CameraDevice:
     """A V4L2 capture node. ``error`` says why it could not be queried (then the other fields
-    are what sysfs tells, or empty)."""
+    are what sysfs tells, or empty); ``modes`` what it offers, None when that could not be read
+    (``modes_error`` says why)."""
 
     path: str
     card: str
@@ -79,6 +87,21 @@ class CameraDevice:
     bus_info: str
     stable_names: tuple[str, ...]
     error: str | None = None
+    modes: CameraModes | None = None
+    modes_error: str | None = None
+
+
+def query_modes(path: str) -> CameraModes:
+    """The formats, sizes, frame rates and controls of the node at ``path``; OSError when it
+    cannot be opened or asked."""
+    ioctl, close = open_ioctl(path)
+    try:
+        formats = tuple(
+            (fmt, tuple(frame_sizes(ioctl, fmt.fourcc))) for fmt in pixel_formats(ioctl)
+        )
+        return CameraModes(formats, tuple(controls(ioctl)))
+    finally:
+        close()
 
 
 @dataclass(frozen=True)
@@ -93,9 +116,9 @@ class SerialPort:
 
 def parse_capability(data: bytes) -> Capability:
     """Decode the bytes of a struct v4l2_capability (104 bytes, native byte order)."""
-    if len(data) != _CAPABILITY.size:
-        raise ValueError(f"struct v4l2_capability is {_CAPABILITY.size} bytes, got {len(data)}")
-    driver, card, bus_info, version, capabilities, device_caps = _CAPABILITY.unpack(data)
+    if len(data) != CAPABILITY.size:
+        raise ValueError(f"struct v4l2_capability is {CAPABILITY.size} bytes, got {len(data)}")
+    driver, card, bus_info, version, capabilities, device_caps = CAPABILITY.unpack(data)
     return Capability(
         _c_string(driver), _c_string(card), _c_string(bus_info), version, capabilities, device_caps
     )
@@ -107,7 +130,7 @@ def query_capability(path: str) -> Capability:
     # wait on a device another program is streaming from.
     fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
     try:
-        buffer = bytearray(_CAPABILITY.size)
+        buffer = bytearray(CAPABILITY.size)
         fcntl.ioctl(fd, VIDIOC_QUERYCAP, buffer)
     finally:
         os.close(fd)
@@ -119,8 +142,10 @@ def list_cameras(
     sys_dir: str = "/sys",
     *,
     query: Callable[[str], Capability] = query_capability,
+    modes: Callable[[str], CameraModes] = query_modes,
 ) -> list[CameraDevice]:
-    """The video capture nodes under ``dev_dir`` in node-number order.
+    """The video capture nodes under ``dev_dir`` in node-number order, with what each offers
+    (``modes``).
 
     A node that cannot be queried is listed with ``error`` and the name sysfs gives it under
     ``sys_dir``; a node that answers but cannot capture video is left out.
@@ -136,10 +161,18 @@ def list_cameras(
             card = _sysfs_name(sys_dir, Path(node).name)
             devices.append(CameraDevice(node, card, "", "", stable, _reason(error)))
             continue
-        if capability.can_capture:
-            devices.append(
-                CameraDevice(node, capability.card, capability.driver, capability.bus_info, stable)
+        if not capability.can_capture:
+            continue
+        try:
+            offered, why = modes(node), None
+        except OSError as error:
+            offered, why = None, _reason(error)
+        devices.append(
+            CameraDevice(
+                node, capability.card, capability.driver, capability.bus_info, stable,
+                modes=offered, modes_error=why,
             )
+        )  # fmt: skip
     return devices
 
 
@@ -173,11 +206,13 @@ def describe_devices(
     sys_dir: str = "/sys",
     *,
     query: Callable[[str], Capability] = query_capability,
+    modes: Callable[[str], CameraModes] = query_modes,
     comports: Callable[[], Iterable[Any]] = list_ports.comports,
 ) -> str:
-    """The text ``stripescan devices`` prints: cameras, then serial ports, with stable names."""
+    """The text ``stripescan devices`` prints: cameras with their stable names, formats, sizes,
+    frame rates and controls, then serial ports."""
     lines = ["Cameras (V4L2 capture devices):"]
-    cameras = list_cameras(dev_dir, sys_dir, query=query)
+    cameras = list_cameras(dev_dir, sys_dir, query=query, modes=modes)
     if not cameras:
         lines.append(
             f"  no V4L2 capture devices found (looked in {os.path.join(dev_dir, 'video*')})"
@@ -189,6 +224,7 @@ def describe_devices(
             name = f"  {camera.card}" if camera.card else ""
             lines.append(f"  {camera.path}{name}  cannot be queried: {camera.error}")
         lines += [f"    {name}" for name in camera.stable_names]
+        lines += _modes_lines(camera)
     lines.append("Serial ports:")
     ports = list_serial_ports(dev_dir, comports=comports)
     if not ports:
@@ -197,6 +233,31 @@ def describe_devices(
         lines.append(f"  {port.device}  {port.description}  ({port.hwid})")
         lines += [f"    {name}" for name in port.stable_names]
     return "\n".join(lines) + "\n"
+
+
+def _modes_lines(camera: CameraDevice) -> list[str]:
+    """A camera's formats (lossy ones marked: the rig refuses them), sizes with frame rates,
+    and controls with their ranges, indented under it."""
+    if camera.modes_error is not None:
+        return [f"    formats and controls cannot be read: {camera.modes_error}"]
+    if camera.modes is None:
+        return []
+    lines = []
+    for fmt, sizes in camera.modes.formats:
+        lossless = "" if fmt.fourcc in PIXEL_FORMATS else ", lossy: not for stripes"
+        lines.append(f"    format {fmt.fourcc} ({fmt.description}{lossless})")
+        for size in sizes:
+            rates = ", ".join(f"{rate:g}" for rate in size.rates_fps)
+            kind = " (range end)" if size.stepwise else ""
+            lines.append(
+                f"      {size.width}x{size.height}{kind}" + (f"  {rates} fps" if rates else "")
+            )
+    for control in camera.modes.controls:
+        lines.append(
+            f"    control {control.name} ({control.kind}) {control.minimum}..{control.maximum}"
+            f" step {control.step}, default {control.default}"
+        )
+    return lines
 
 
 def _video_nodes(dev_dir: str) -> list[str]:

@@ -32,8 +32,12 @@ def test_camera_options_are_the_constructors_keyword_arguments():
         "stale_frames",
         "buffer_size",
         "reopen_delay_s",
-    ]  # capture_factory, a callable, is for code, not files
+        "gain",
+        "auto_gain",
+        "frame_rate",
+    ]  # capture_factory and control_ioctl, callables, are for code, not files
     assert options["device"].required and options["device"].kinds == {str, Path, int}
+    assert options["auto_gain"].kinds == {bool, type(None)} and options["gain"].default is None
     assert not options["read_timeout_s"].required and options["read_timeout_s"].kinds == {float}
     playback = CAMERA_BACKENDS.options("playback")
     assert list(playback) == ["session", "source_camera", "start_frame"]

@@ -25,6 +25,7 @@ from stripescan.drivers.cameras.v4l2_camera import (
     fourcc_text,
     image_from_raw,
 )
+from tests.test_v4l2_ioctl import AUTOGAIN, FakeKernel
 
 PERIOD_NS = 33_333_000  # 30 fps, a whole number of µs as V4L2 timestamps are
 EXPOSURE_US = 10_000.0
@@ -59,8 +60,10 @@ class FakeDevice:
         honours_manual_exposure: bool = True,
         line_padding: int = 0,
         t0_ns: int | None = None,
+        frame_rates: tuple[float, ...] = (30.0, 15.0),
     ) -> None:
         self.formats = formats
+        self.frame_rates = frame_rates
         self.sizes = sizes
         self.exposure_steps = exposure_steps
         self.min_buffers = min_buffers
@@ -98,6 +101,7 @@ class FakeCapture:
         self.mode = 0
         self.auto_exposure = 3  # aperture priority, as UVC cameras start
         self.exposure = 156
+        self.gain, self.fps = 32, 30.0
         self.first_capture = True
         self.frame: int | None = None
         self.t_ms = 0.0
@@ -155,6 +159,13 @@ class FakeCapture:
             low, high = self.device.exposure_steps
             self.exposure = min(max(value, low), high)
             return True
+        if prop == cv2.CAP_PROP_GAIN:
+            self.gain = value
+            return True
+        if prop == cv2.CAP_PROP_FPS:
+            # S_PARM: the driver takes its nearest frame interval.
+            self.fps = min(self.device.frame_rates, key=lambda rate: abs(rate - value))
+            return True
         return False
 
     def get(self, prop: int) -> float:
@@ -167,6 +178,8 @@ class FakeCapture:
             cv2.CAP_PROP_MODE: self.mode,
             cv2.CAP_PROP_AUTO_EXPOSURE: self.auto_exposure,
             cv2.CAP_PROP_EXPOSURE: self.exposure,
+            cv2.CAP_PROP_GAIN: self.gain,
+            cv2.CAP_PROP_FPS: self.fps,
             cv2.CAP_PROP_POS_MSEC: 0.0 if self.first_capture else self.t_ms,
         }
         return float(values.get(prop, -1.0))
@@ -325,6 +338,36 @@ def test_configure_asks_for_raw_lossless_manual_capture_and_reads_it_back():
     # Manual exposure before the exposure value; the format before the size.
     assert props.index(cv2.CAP_PROP_AUTO_EXPOSURE) < props.index(cv2.CAP_PROP_EXPOSURE)
     assert props.index(cv2.CAP_PROP_FOURCC) < props.index(cv2.CAP_PROP_FRAME_HEIGHT)
+
+
+def test_gain_auto_gain_and_frame_rate_are_set_and_read_back():
+    kernel = FakeKernel()
+    opened = []
+
+    def control_ioctl(path: str):
+        opened.append(path)
+        return kernel, lambda: None
+
+    device = FakeDevice()
+    configured(device, gain=40, auto_gain=False, frame_rate=15.0, control_ioctl=control_ioctl)
+    capture = device.captures[0]
+    assert (capture.gain, capture.fps) == (40, 15.0)
+    assert kernel.values[AUTOGAIN] == 0 and opened == ["/dev/video0"]
+    # Auto gain off before the gain: a driver refuses a manual gain while auto gain is on.
+    assert [prop for prop, _ in capture.sets].count(cv2.CAP_PROP_GAIN) == 1
+
+
+def test_a_frame_rate_or_auto_gain_the_camera_cannot_give_is_refused_by_name():
+    with pytest.raises(CameraConfigError, match=r"CAP_PROP_FPS: asked for 60, reads back 30"):
+        configured(FakeDevice(), frame_rate=60.0)
+    no_autogain = FakeKernel()
+    del no_autogain.values[AUTOGAIN]
+    with pytest.raises(CameraConfigError, match=r"auto_gain: asked for False, the camera has no"):
+        configured(
+            FakeDevice(), auto_gain=False, control_ioctl=lambda path: (no_autogain, lambda: None)
+        )
+    with pytest.raises(ValueError, match="frame_rate must be > 0"):
+        V4L2Camera("cam0", 0, frame_rate=0.0)
 
 
 def test_exposure_is_rounded_to_the_100_us_step_and_reported_as_read_back():

@@ -32,6 +32,7 @@ strings match the opencv-python-headless 5.1 binary):
 
 from __future__ import annotations
 
+import errno
 import math
 import os
 import time
@@ -52,6 +53,15 @@ from stripescan.drivers.cameras.camera import (
     Frame,
     realtime_of,
 )
+from stripescan.drivers.cameras.v4l2_ioctl import (
+    CID_AUTOGAIN,
+    Ioctl,
+    fourcc_code,
+    fourcc_text,
+    get_control,
+    open_ioctl,
+    set_control,
+)
 from stripescan.drivers.session.session_format import PIXEL_FORMATS
 
 SELECT_TIMEOUT_ENV = "OPENCV_VIDEOIO_V4L_SELECT_TIMEOUT"
@@ -69,19 +79,6 @@ _SPARE_STALE_FRAMES = 2
 # A frame stamped later than now by more than this was not stamped with CLOCK_MONOTONIC
 # (CLOCK_REALTIME is decades ahead), and the stale-frame rule would pass every frame.
 _CLOCK_SLACK_NS = 1_000_000_000
-
-
-def fourcc_code(text: str) -> int:
-    """The V4L2/OpenCV integer of a four-character code such as ``"GREY"``."""
-    return int.from_bytes(text.encode("ascii"), "little")
-
-
-def fourcc_text(code: float) -> str:
-    """The four characters of a FourCC integer as OpenCV's ``get()`` returns it."""
-    value = int(code)
-    if not 0 <= value < 2**32:
-        return repr(code)
-    return value.to_bytes(4, "little").decode("ascii", "replace")
 
 
 def image_from_raw(raw: np.ndarray, width: int, height: int, pixel_format: str) -> np.ndarray:
@@ -129,8 +126,13 @@ class V4L2Camera(Camera):
     module docstring: it is process-wide and fixed at the first wait). After
     ``lighting_changed`` the next grab discards at least ``stale_frames`` frames, then every
     frame whose timestamp minus the exposure precedes the switch. ``buffer_size`` is the number
-    of V4L2 buffers (1 keeps the queue, and so the latency, shortest). ``capture_factory``
-    stands in for ``cv2.VideoCapture`` in tests.
+    of V4L2 buffers (1 keeps the queue, and so the latency, shortest). ``gain`` (the driver's
+    raw V4L2_CID_GAIN value), ``auto_gain`` and ``frame_rate`` (fps) are set, and read back,
+    when given, and left as the driver has them when None; a laser scanner wants auto gain off,
+    as it wants manual exposure, so that a laser frame and its ambient frame are taken alike.
+    Auto gain is set through the V4L2 control itself (OpenCV has no property for it), on a
+    descriptor of its own (``control_ioctl`` opens one; a stand-in in tests), before the gain.
+    ``capture_factory`` stands in for ``cv2.VideoCapture`` in tests.
     """
 
     def __init__(
@@ -143,7 +145,11 @@ class V4L2Camera(Camera):
         stale_frames: int = 1,
         buffer_size: int = 1,
         reopen_delay_s: float = 1.0,
+        gain: float | None = None,
+        auto_gain: bool | None = None,
+        frame_rate: float | None = None,
         capture_factory: Callable[[Any, int], Any] = cv2.VideoCapture,
+        control_ioctl: Callable[[str], tuple[Ioctl, Callable[[], None]]] = open_ioctl,
     ) -> None:
         super().__init__(camera_id)
         if isinstance(device, bool) or not isinstance(device, str | os.PathLike | int):
@@ -160,6 +166,12 @@ class V4L2Camera(Camera):
             raise ValueError(f"buffer_size must be 1 to {MAX_BUFFERS}, got {buffer_size}")
         if not reopen_delay_s >= 0:
             raise ValueError(f"reopen_delay_s must be >= 0 (s), got {reopen_delay_s}")
+        if gain is not None and not (math.isfinite(gain) and gain >= 0):
+            raise ValueError(f"gain must be a finite number >= 0 (the driver's units), got {gain}")
+        if frame_rate is not None and not (math.isfinite(frame_rate) and frame_rate > 0):
+            raise ValueError(f"frame_rate must be > 0 (fps), got {frame_rate}")
+        self._gain, self._auto_gain, self._frame_rate = gain, auto_gain, frame_rate
+        self._control_ioctl = control_ioctl
         self.device = device if isinstance(device, int) else os.fspath(device)
         self._open_attempts = open_attempts
         self._select_timeout_s = max(1, math.ceil(read_timeout_s))
@@ -337,6 +349,12 @@ class V4L2Camera(Camera):
             ("CAP_PROP_AUTO_EXPOSURE", cv2.CAP_PROP_AUTO_EXPOSURE, V4L2_EXPOSURE_MANUAL),
             ("CAP_PROP_EXPOSURE", cv2.CAP_PROP_EXPOSURE, steps),
         ]
+        if self._frame_rate is not None:
+            wanted.append(("CAP_PROP_FPS", cv2.CAP_PROP_FPS, self._frame_rate))
+        if self._auto_gain is not None:
+            self._set_auto_gain(self._auto_gain)
+        if self._gain is not None:
+            wanted.append(("CAP_PROP_GAIN", cv2.CAP_PROP_GAIN, self._gain))
         for name, prop, value in wanted:
             if not self._capture.set(prop, value):
                 raise self._mismatch(name, value, self._capture.get(prop), refused=True)
@@ -348,9 +366,36 @@ class V4L2Camera(Camera):
                 # The driver keeps whole 100 µs steps; more than one step away is a clamp.
                 if abs(exposure_us - request.exposure_us) > EXPOSURE_STEP_US:
                     raise self._mismatch(name, value, got)
+            elif prop == cv2.CAP_PROP_FPS:
+                # The driver takes its nearest frame interval; 1 % off is another rate.
+                if abs(got - value) > 0.01 * value:
+                    raise self._mismatch(name, value, got)
             elif got != value:
                 raise self._mismatch(name, value, got)
         return CameraSettings(request.width, request.height, request.pixel_format, exposure_us)
+
+    def _set_auto_gain(self, on: bool) -> None:
+        """Set V4L2_CID_AUTOGAIN and read it back; CameraConfigError naming the device when
+        the camera has no such control or keeps another value."""
+        try:
+            ioctl, close = self._control_ioctl(self._path())
+        except OSError as error:
+            raise CameraConfigError(f"{self.name}: auto_gain: cannot open the device for its "
+                                    f"controls ({error.strerror or error})") from error  # fmt: skip
+        try:
+            set_control(ioctl, CID_AUTOGAIN, int(on))
+            got = get_control(ioctl, CID_AUTOGAIN)
+        except OSError as error:
+            reason = (
+                "the camera has no auto gain control"
+                if error.errno == errno.EINVAL
+                else (error.strerror or str(error))
+            )
+            raise CameraConfigError(f"{self.name}: auto_gain: asked for {on}, {reason}") from error
+        finally:
+            close()
+        if bool(got) != on:
+            raise CameraConfigError(f"{self.name}: auto_gain: asked for {on}, reads back {got}")
 
     def _mismatch(
         self, name: str, asked: float, got: float, *, refused: bool = False

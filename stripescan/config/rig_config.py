@@ -30,7 +30,7 @@ A camera's other keys are its backend's options, and the board's other keys its 
 keyword arguments of the backend's constructor (``CAMERA_BACKENDS`` and ``BOARD_DIALECTS`` list
 the backends; ``stripescan.drivers.backends`` says how the options are read off them). So
 ``v4l2`` takes ``device`` and optionally ``open_attempts``, ``read_timeout_s``,
-``stale_frames``, ``buffer_size``, ``reopen_delay_s``; ``playback`` takes ``session`` and
+``stale_frames``, ``buffer_size``, ``reopen_delay_s``, ``gain``, ``auto_gain``, ``frame_rate``; ``playback`` takes ``session`` and
 optionally ``source_camera``, ``start_frame``; ``simulated`` takes ``scene`` and ``robot``
 (host:port) and optionally ``source_camera``, ``seed``; a board takes ``baudrate``, ``timeout_s``,
 ``retries``, ``watchdog_ms``, ``max_on_ms``, ``heartbeat_s``. A path option is relative to the
