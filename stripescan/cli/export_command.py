@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+ROS_EXTRA_HINT = "pip install 'stripescan[ros]'"
+
 
 def add_parser(commands: argparse._SubParsersAction) -> None:
     parser = commands.add_parser(
@@ -29,7 +31,11 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from stripescan.drivers.session.session_format import MODEL_DIR
-    from stripescan.interop.mcap_export import export_mcap
+
+    try:
+        from stripescan.interop.mcap_export import export_mcap
+    except ModuleNotFoundError as error:
+        raise ValueError(f"MCAP export needs {error.name} ({ROS_EXTRA_HINT})") from None
 
     model = args.model
     if model is None and (args.session / MODEL_DIR).is_dir():

@@ -136,8 +136,13 @@ def run_images(args: argparse.Namespace) -> int:
 
 
 def run_mcap(args: argparse.Namespace) -> int:
+    from stripescan.cli.export_command import ROS_EXTRA_HINT
     from stripescan.cli.progress import ProgressBar
-    from stripescan.interop.mcap_import import import_mcap
+
+    try:
+        from stripescan.interop.mcap_import import import_mcap
+    except ModuleNotFoundError as error:
+        raise ValueError(f"MCAP import needs {error.name} ({ROS_EXTRA_HINT})") from None
 
     topics = {}
     for item in args.topic:

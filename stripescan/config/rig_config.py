@@ -30,10 +30,11 @@ A camera's other keys are its backend's options, and the board's other keys its 
 keyword arguments of the backend's constructor (``CAMERA_BACKENDS`` and ``BOARD_DIALECTS`` list
 the backends; ``stripescan.drivers.backends`` says how the options are read off them). So
 ``v4l2`` takes ``device`` and optionally ``open_attempts``, ``read_timeout_s``,
-``stale_frames``, ``buffer_size``, ``reopen_delay_s``, ``gain``, ``auto_gain``, ``frame_rate``; ``playback`` takes ``session`` and
-optionally ``source_camera``, ``start_frame``; ``simulated`` takes ``scene`` and ``robot``
-(host:port) and optionally ``source_camera``, ``seed``; a board takes ``baudrate``, ``timeout_s``,
-``retries``, ``watchdog_ms``, ``max_on_ms``, ``heartbeat_s``. A path option is relative to the
+``stale_frames``, ``buffer_size``, ``reopen_delay_s``, ``gain``, ``auto_gain``,
+``frame_rate``; ``playback`` takes ``session`` and optionally ``source_camera``,
+``start_frame``; ``simulated`` takes ``scene`` and ``robot`` (host:port) and optionally
+``source_camera``, ``seed``; a board takes ``baudrate``, ``timeout_s``, ``retries``,
+``watchdog_ms``, ``max_on_ms``, ``heartbeat_s``. A path option is relative to the
 rig file's folder. Pose sources: ``fixed`` (``pose``), ``log`` (``file``, a CSV
 ``t_ns,x,y,z,qx,qy,qz,qw``, and ``clock_offset_ns``; with ``follow: true`` the file is
 followed as the controller appends to it, waiting up to ``wait_s`` for a frame's time),
