@@ -1,10 +1,11 @@
 #!/usr/bin/env bash
 # Installs the Debian packages Open3D needs at run time (libusb for import; EGL and Mesa for the
-# headless Visualizer the report pictures are drawn with; Vulkan for its Filament renderer) when
-# running as root on Debian and they are missing. Elsewhere it only says what is missing, so a
+# headless Visualizer the report pictures are drawn with; Vulkan for its Filament renderer), and
+# Chromium, in which the tests open report.html headless, when running as root on Debian and
+# they are missing. Elsewhere it only says what is missing, so a
 # developer's own machine is never changed behind their back.
 set -euo pipefail
-packages=(libusb-1.0-0 libegl1 libegl-mesa0 libgl1-mesa-dri libvulkan1 mesa-vulkan-drivers)
+packages=(libusb-1.0-0 libegl1 libegl-mesa0 libgl1-mesa-dri libvulkan1 mesa-vulkan-drivers chromium)
 command -v dpkg-query >/dev/null 2>&1 || exit 0
 missing=()
 for p in "${packages[@]}"; do

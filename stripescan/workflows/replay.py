@@ -11,7 +11,8 @@ place (:mod:`stripescan.workflows.output_folder`):
   ``model-N-obstacle-KKK.ply`` per obstacle;
 - the pictures (PNG): ``voxels.png`` (Fig. 11), ``obstacles.png`` (Fig. 12), ``model-N.png``
   (Fig. 13), ``stripe.png`` and ``errors.png``;
-- ``report.yaml`` and ``report.md``.
+- ``report.yaml`` and ``report.md``, and with the pictures ``report.html``: one self-contained
+  page with an interactive 3D view of the voxels, the objects and the models.
 
 The same session, configuration and seed give the same files; only the times (every
 ``seconds`` key of report.yaml, the times in report.md) differ between runs.
@@ -34,8 +35,9 @@ import numpy as np
 
 from stripescan.config.replay_config import ReplayConfig
 from stripescan.drivers.session import SessionReader
+from stripescan.report.interactive_report import write_interactive_report
 from stripescan.report.replay_pictures import draw_replay_pictures
-from stripescan.report.replay_report import replay_report, report_markdown
+from stripescan.report.replay_report import error_table, replay_report, report_markdown
 from stripescan.triangulation.ply import write_points_ply
 from stripescan.triangulation.voxels import Voxels
 from stripescan.utils.atomic_files import write_text_atomic
@@ -135,6 +137,11 @@ def replay(
         shown = draw_replay_pictures(
             folder, reader, rig, config, voxels, modelling, cad, progress("pictures")
         )
+        if config.pictures.renderer != "none":
+            title = f"{session.name}: voxels, objects and model"
+            files["interactive"] = write_interactive_report(
+                folder, title, voxels, modelling, error_table(modelling)
+            )
         drawn = time.perf_counter() - started
         report = replay_report(
             reader, fingerprint, config, scene, triangulation, voxels, modelling, problems
