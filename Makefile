@@ -12,7 +12,7 @@ $(STAMP): pyproject.toml scripts/system-deps.sh
 	scripts/system-deps.sh
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
-	$(BIN)/python -m pip install -q -e '.[test,cluster,ros]'
+	$(BIN)/python -m pip install -q -e '.[test,cluster,ros,rerun]'
 	touch $(STAMP)
 
 demo: $(STAMP)

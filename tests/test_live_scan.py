@@ -27,6 +27,7 @@ from stripescan.workflows.obstacle_models import load_cad
 from stripescan.workflows.scanning import ModelSettings, scan
 from stripescan.workflows.session_triangulation import triangulate_session
 from tests.conftest import ROOT, SESSIONS
+from tests.test_rerun_log import rows_by_entity
 
 FIXTURE = SESSIONS / "fig10"
 SCENE = ROOT / "fixtures" / "scenes" / "fig10.yaml"
@@ -65,7 +66,7 @@ def live_rig(tmp_path: Path, robot: str, sweeps=SWEEPS, scene: Path = SCENE) -> 
 @pytest.fixture(scope="module")
 def live_session(tmp_path_factory) -> tuple[Path, RobotEmulator, float]:
     """A live scan of three sweeps of the Fig. 10 path, the robot starting 200 mm off it, its
-    model grown at 50 nodes."""
+    model grown at 50 nodes and logged to Rerun."""
     tmp = tmp_path_factory.mktemp("live")
     start = (200.0, 100.0, 1100.0, *fixture_pose(0)[3:])
     with RobotEmulator(start, clock_offset_ns=ROBOT_CLOCK_OFFSET_NS) as robot:
@@ -74,7 +75,8 @@ def live_session(tmp_path_factory) -> tuple[Path, RobotEmulator, float]:
         with BoardEmulator() as board:
             started = time.monotonic()
             status = main(["scan", "--rig", str(rig), "--board", board.device, "--out", str(out),
-                           "--quiet", "--model", "--cad", str(SCENE), "--nodes", "50"])  # fmt: skip
+                           "--quiet", "--model", "--cad", str(SCENE), "--nodes", "50",
+                           "--rerun"])  # fmt: skip
             seconds = time.monotonic() - started
             assert status == 0
             assert board.mask == 0
@@ -140,6 +142,15 @@ def test_the_scan_grows_its_model_into_the_session(live_session, capsys):
     assert report["voxels"] > 500 and report["models"][0]["requested_nodes"] == 50
     assert (out / "model" / "model-50.ply").is_file()
     assert SessionReader(out).complete  # the model's folder is no part of the recording
+
+
+def test_the_scan_logs_every_sweep_and_its_model_to_rerun(live_session):
+    out, _, _ = live_session
+    rows, columns = rows_by_entity(out / "scan.rrd")
+    assert rows["/world/flange/sensor/cam1/image"] == 4 * len(SWEEPS)  # ambient and 3 lasers
+    assert rows["/world/flange"] == len(SessionReader(out).frames)
+    assert rows["/world/points"] == rows["/world/model/50/graph"] == len(SWEEPS)
+    assert "Mesh3D:vertex_positions" in columns["/world/model/50/mesh"]
 
 
 def test_model_options_without_model_are_refused(tmp_path, capsys):

@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
     from stripescan.config.replay_config import ReplayConfig
+    from stripescan.report.rerun_log import RerunTarget
 
 
 def add_modelling_arguments(parser: argparse.ArgumentParser, *, quiet: bool = True) -> None:
@@ -28,6 +29,29 @@ def add_modelling_arguments(parser: argparse.ArgumentParser, *, quiet: bool = Tr
     )
     if quiet:
         parser.add_argument("--quiet", action="store_true", help="no progress or summary")
+
+
+def add_rerun_arguments(parser: argparse.ArgumentParser, where: str) -> None:
+    """``--rerun`` (a recording into ``where``) and ``--rerun-connect`` (to a viewer)."""
+    parser.add_argument(
+        "--rerun",
+        action="store_true",
+        help=f"log each sweep and the model to a Rerun recording, {where}",
+    )
+    parser.add_argument(
+        "--rerun-connect",
+        metavar="URL",
+        help="also stream the recording to a Rerun viewer (e.g. rerun+http://127.0.0.1:9876/proxy)",
+    )
+
+
+def rerun_target(args: argparse.Namespace) -> RerunTarget | None:
+    """Where ``--rerun`` and ``--rerun-connect`` send the recording, None for nowhere."""
+    from stripescan.report.rerun_log import RerunTarget
+
+    if not args.rerun and args.rerun_connect is None:
+        return None
+    return RerunTarget(file=args.rerun, connect=args.rerun_connect)
 
 
 def voxel_size_mm(text: str) -> float:
@@ -71,9 +95,10 @@ def replay_one(
     args: argparse.Namespace,
     *,
     cad_scene: Path | None = None,
+    rerun: RerunTarget | None = None,
 ) -> int:
-    """Replay one session in this process with progress bars and a summary; the exit status
-    (3 when the replay finished with problems)."""
+    """Replay one session in this process with progress bars and a summary, logging it to
+    ``rerun`` when given; the exit status (3 when the replay finished with problems)."""
     from stripescan.cli.progress import ProgressBar
     from stripescan.workflows.replay import replay
 
@@ -82,6 +107,7 @@ def replay_one(
         out,
         config,
         cad_scene=cad_scene,
+        rerun=rerun,
         progress=lambda label: ProgressBar(label, quiet=args.quiet),
         log=(lambda line: None) if args.quiet else print,
     )

@@ -6,7 +6,13 @@ import argparse
 import sys
 from pathlib import Path
 
-from stripescan.cli.modelling_options import add_modelling_arguments, replay_config, replay_one
+from stripescan.cli.modelling_options import (
+    add_modelling_arguments,
+    add_rerun_arguments,
+    replay_config,
+    replay_one,
+    rerun_target,
+)
 
 
 def add_parser(commands: argparse._SubParsersAction) -> None:
@@ -34,6 +40,7 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
         "--print-config", action="store_true", help="print every parameter's default and exit"
     )
     add_modelling_arguments(parser)
+    add_rerun_arguments(parser, "DIR/replay.rrd (one session)")
     parser.add_argument(
         "--verbose", action="store_true", help="also print rejections and notes (one session)"
     )
@@ -90,9 +97,13 @@ def run(args: argparse.Namespace) -> int:
         return 2
     config = replay_config(args)
     if len(args.sessions) > 1 or args.scheduler is not None:
+        if rerun_target(args) is not None:
+            raise ValueError("--rerun and --rerun-connect log one session's replay, not a batch")
         return _replay_batch(args, config)
     # One session and no scheduler: nothing of Dask is imported, let alone started.
-    return replay_one(args.sessions[0], args.out, config, args, cad_scene=args.cad)
+    return replay_one(
+        args.sessions[0], args.out, config, args, cad_scene=args.cad, rerun=rerun_target(args)
+    )
 
 
 def _replay_batch(args: argparse.Namespace, config: object) -> int:

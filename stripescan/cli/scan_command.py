@@ -6,7 +6,12 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from stripescan.cli.modelling_options import add_modelling_arguments, replay_config
+from stripescan.cli.modelling_options import (
+    add_modelling_arguments,
+    add_rerun_arguments,
+    replay_config,
+    rerun_target,
+)
 
 
 def add_parser(commands: argparse._SubParsersAction) -> None:
@@ -41,6 +46,7 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
         "--config", type=Path, metavar="CONFIG.yaml", help="stage parameters of the model"
     )
     add_modelling_arguments(parser, quiet=False)
+    add_rerun_arguments(parser, "SESSION/scan.rrd")
     parser.set_defaults(run=run)
 
 
@@ -78,6 +84,7 @@ def run(args: argparse.Namespace) -> int:
                 progress=ProgressBar("sweeps", quiet=args.quiet),
                 shutdown=shutdown,
                 model=model,
+                rerun=rerun_target(args),
             )
     except KeyboardInterrupt:
         return report_stop("scan", "interrupted", args.out, 130, shutdown)

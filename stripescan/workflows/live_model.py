@@ -44,7 +44,11 @@ from stripescan.triangulation.voxels import VoxelGrid
 from stripescan.utils.staged_folders import put_in_place, remove_stale, staging_folder
 from stripescan.utils.yaml_text import write_yaml
 from stripescan.workflows.obstacle_models import Modelling, model_voxels
-from stripescan.workflows.session_triangulation import session_calibration, triangulate_session
+from stripescan.workflows.session_triangulation import (
+    StripePoints,
+    session_calibration,
+    triangulate_session,
+)
 
 MODEL_YAML = "model.yaml"
 
@@ -52,14 +56,15 @@ MODEL_YAML = "model.yaml"
 @dataclass(frozen=True, eq=False)
 class SweepModel:
     """The model after one sweep: ``voxels`` occupied, ``freed`` forgotten by this sweep's
-    evidence (seen empty since their points came), the modelling (per node count) and the
-    seconds the update took."""
+    evidence (seen empty since their points came), the modelling (per node count), the
+    seconds the update took, and the sweep's own world points."""
 
     sweep: int
     voxels: int
     freed: int
     modelling: Modelling
     seconds: float
+    points: StripePoints
 
     def objects(self) -> dict[int, int]:
         """The number of objects per requested node count (0 where none was modelled)."""
@@ -133,7 +138,7 @@ class LiveModel:
             networks=self.networks,
         )
         self.latest = SweepModel(
-            sweep, len(voxels), freed, modelling, time.perf_counter() - started
+            sweep, len(voxels), freed, modelling, time.perf_counter() - started, points
         )
         self._write(voxels.hits)
         return self.latest

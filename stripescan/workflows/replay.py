@@ -12,7 +12,8 @@ place (:mod:`stripescan.workflows.output_folder`):
 - the pictures (PNG): ``voxels.png`` (Fig. 11), ``obstacles.png`` (Fig. 12), ``model-N.png``
   (Fig. 13), ``stripe.png`` and ``errors.png``;
 - ``report.yaml`` and ``report.md``, and with the pictures ``report.html``: one self-contained
-  page with an interactive 3D view of the voxels, the objects and the models.
+  page with an interactive 3D view of the voxels, the objects and the models;
+- when asked for, ``replay.rrd``: the replay as a Rerun recording.
 
 The same session, configuration and seed give the same files; only the times (every
 ``seconds`` key of report.yaml, the times in report.md) differ between runs.
@@ -33,11 +34,13 @@ from typing import Any
 
 import numpy as np
 
+from stripescan.calibration.rig_calibration import RigCalibration
 from stripescan.config.replay_config import ReplayConfig
 from stripescan.drivers.session import SessionReader
 from stripescan.report.interactive_report import write_interactive_report
 from stripescan.report.replay_pictures import draw_replay_pictures
 from stripescan.report.replay_report import error_table, replay_report, report_markdown
+from stripescan.report.rerun_log import REPLAY_RERUN_FILE, RerunLog, RerunTarget
 from stripescan.triangulation.ply import write_points_ply
 from stripescan.triangulation.voxels import Voxels
 from stripescan.utils.atomic_files import write_text_atomic
@@ -81,6 +84,7 @@ def replay(
     progress: Progress = lambda label: None,
     log: Callable[[str], None] = lambda line: None,
     triangulation: Triangulation | None = None,
+    rerun: RerunTarget | None = None,
 ) -> ReplayResult:
     """Replay ``session`` into the folder ``out`` (see the module docstring).
 
@@ -90,7 +94,9 @@ def replay(
     given, is this session's triangulation with ``config.triangulation`` and its recorded
     calibration, already done (a batch merges it from chunks triangulated side by side).
     Raises before any work when the session, its calibration or the CAD cannot be read, or
-    when ``out`` holds something other than this session's results.
+    when ``out`` holds something other than this session's results. With ``rerun``, every
+    sweep (frames, poses, stripe centres, points) and then the voxels and models go to a Rerun
+    recording: ``replay.rrd`` in the output folder, a viewer, or both.
     """
     session, out = Path(session), Path(out)
     reader = SessionReader(session)
@@ -143,6 +149,8 @@ def replay(
                 folder, title, voxels, modelling, error_table(modelling)
             )
         drawn = time.perf_counter() - started
+        if rerun is not None:
+            files.update(_log_rerun(folder, rerun, reader, rig, triangulation, modelling, voxel_mm))
         report = replay_report(
             reader, fingerprint, config, scene, triangulation, voxels, modelling, problems
         )
@@ -155,6 +163,26 @@ def replay(
         write_text_atomic(folder / REPORT_MD, report_markdown(report, modelling))
     log(f"wrote {out} ({len(shown)} pictures, {REPORT_YAML}, {REPORT_MD})")
     return ReplayResult(out, plain(report), tuple(problems))
+
+
+def _log_rerun(
+    folder: Path,
+    rerun: RerunTarget,
+    reader: SessionReader,
+    rig: RigCalibration,
+    triangulation: Triangulation,
+    modelling: Modelling,
+    voxel_mm: float,
+) -> dict[str, str]:
+    """The replay as a Rerun recording (see :mod:`~stripescan.report.rerun_log`); the file's
+    name when one was written."""
+    path = folder / REPLAY_RERUN_FILE if rerun.file else None
+    sweeps = sorted(reader.sweeps())
+    with RerunLog(rig, path=path, connect=rerun.connect) as recording:
+        for sweep in sweeps:
+            recording.sweep(reader, sweep, triangulation.points)
+        recording.model(sweeps[-1] if sweeps else 0, modelling, voxel_mm)
+    return {} if path is None else {"rerun": REPLAY_RERUN_FILE}
 
 
 def _cad_scene(

@@ -37,6 +37,7 @@ from stripescan.drivers.session import CameraSpec, SessionReader, SessionWriter
 from stripescan.drivers.session.session_format import format_error
 from stripescan.drivers.sweep import Sweeper
 from stripescan.modeling.cad import CadModel
+from stripescan.report.rerun_log import RERUN_FILE, RerunLog, RerunTarget
 from stripescan.workflows.live_model import LiveModel, SweepModel
 
 
@@ -87,6 +88,7 @@ def scan(
     progress: Callable[[int, int], None] | None = None,
     shutdown: BoardShutdown | None = None,
     model: ModelSettings | None = None,
+    rerun: RerunTarget | None = None,
 ) -> ScanSummary:
     """Record ``sweeps`` sweeps (default: the rig file's count, or all of a playback recording)
     into a new session at ``out``, or with ``resume`` complete a session that was cut off.
@@ -95,7 +97,9 @@ def scan(
     ``shutdown``, when given, learns whether the board acknowledged the lasers off at the end.
     With ``model``, the model grows after every sweep and is written into SESSION/model/
     (:mod:`~stripescan.workflows.live_model`); a resumed scan first takes in the sweeps the
-    session already holds.
+    session already holds. With ``rerun``, each sweep (its frames and poses, and with a model
+    its points, voxels and models) goes to a Rerun recording: SESSION/scan.rrd, a viewer, or
+    both.
     """
     out = Path(out)
     cameras = [camera.camera() for camera in config.cameras]
@@ -129,6 +133,12 @@ def scan(
         else:
             writer = stack.enter_context(_new_session(config, out, specs))
         writer.set_clocks(_clocks(poses))
+        log = None
+        if rerun is not None:
+            path = out / RERUN_FILE if rerun.file else None
+            log = stack.enter_context(
+                RerunLog(config.calibration, path=path, connect=rerun.connect)
+            )
         live = None
         if model is not None:
             live = LiveModel(out, model.config, cad=model.cad, sweeps=count)
@@ -150,7 +160,9 @@ def scan(
             count,
             progress,
             before_sweep=None if robot is None else partial(_go_to, robot, config),
-            after_sweep=None if live is None else live.update,
+            after_sweep=None
+            if live is None and log is None
+            else partial(_after_sweep, out, live, log),
         )
         board.disarm()
     return ScanSummary(
@@ -162,6 +174,15 @@ def scan(
         seconds=time.monotonic() - start,
         model=None if live is None else live.latest,
     )
+
+
+def _after_sweep(out: Path, live: LiveModel | None, log: RerunLog | None, sweep: int) -> None:
+    """Grow the model by sweep ``sweep`` and log the sweep (and the model) to Rerun."""
+    latest = None if live is None else live.update(sweep)
+    if log is not None:
+        log.sweep(SessionReader(out), sweep, None if latest is None else latest.points)
+        if latest is not None:
+            log.model(sweep, latest.modelling, live.config.triangulation.lattice.voxel_mm)
 
 
 def _go_to(robot: Robot, config: RigConfig, sweep: int) -> None:
