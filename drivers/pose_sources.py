@@ -83,6 +83,11 @@ class PoseSource(ABC):
         the poses carry no clock of their own (a fixed pose, a recorded session's frames)."""
         return None
 
+    def remeasure(self) -> ClockOffset | None:
+        """Measure the clock offset again, now (a scan does at its end, to record the drift);
+        None for a source whose offset is given rather than measured."""
+        return None
+
     def __enter__(self) -> PoseSource:
         self.open()
         return self

@@ -104,6 +104,13 @@ def test_the_clock_offset_to_the_robot_is_measured_and_recorded(live_session):
     # time to answer, inside that round trip).
     assert abs(poses["offset_ns"] - ROBOT_CLOCK_OFFSET_NS) <= poses["round_trip_ns"] // 2
     assert 0 < poses["round_trip_ns"] < 50_000_000
+    # Measured again at the end: the emulator's clock keeps the host's rate, so the two agree
+    # to within their round trips, and the drift is small.
+    end = reader.clocks["poses_at_end"]
+    assert (
+        abs(end["offset_ns"] - poses["offset_ns"]) <= end["round_trip_ns"] + poses["round_trip_ns"]
+    )
+    assert abs(reader.clocks["poses_drift_ns_per_s"]) < 100_000
 
 
 def test_frames_carry_clock_realtime_beside_the_monotonic_stamp(live_session):

@@ -103,6 +103,11 @@ class PoseStream(PoseSource):
     def clock(self) -> ClockOffset | None:
         return self._clock
 
+    def remeasure(self) -> ClockOffset | None:
+        """Measure the offset again and follow the stream by it from now on."""
+        self._clock = self.measure_clock(self.clock_samples)
+        return self._clock
+
     def measure_clock(self, samples: int) -> ClockOffset:
         """The robot's clock minus CLOCK_MONOTONIC (ns), from the exchange with the shortest
         round trip of ``samples``."""

@@ -31,7 +31,7 @@ from stripescan.calibration.rig_calibration import (
 from stripescan.config.replay_config import ReplayConfig
 from stripescan.config.rig_config import CameraConfig, RigConfig
 from stripescan.drivers.cameras.camera import Camera
-from stripescan.drivers.pose_sources import PoseSource
+from stripescan.drivers.pose_sources import ClockOffset, PoseSource
 from stripescan.drivers.robots.robot import Robot
 from stripescan.drivers.session import CameraSpec, SessionReader, SessionWriter
 from stripescan.drivers.session.session_format import format_error
@@ -132,7 +132,9 @@ def scan(
                 save_rig_calibration(config.calibration, writer.calibration_dir / RIG_YAML)
         else:
             writer = stack.enter_context(_new_session(config, out, specs))
-        writer.set_clocks(_clocks(poses))
+        clocks = _clocks(poses)
+        writer.set_clocks(clocks)
+        clocks_at = time.monotonic_ns()
         log = None
         if rerun is not None:
             path = out / RERUN_FILE if rerun.file else None
@@ -165,6 +167,7 @@ def scan(
             else partial(_after_sweep, out, live, log),
         )
         board.disarm()
+        writer.set_clocks(_with_drift(clocks, poses.remeasure(), time.monotonic_ns() - clocks_at))
     return ScanSummary(
         path=out,
         sweeps=count,
@@ -204,6 +207,18 @@ def _clocks(poses: PoseSource) -> dict[str, object]:
     if clock is not None:
         clocks["poses"] = clock.record()
     return clocks
+
+
+def _with_drift(
+    clocks: dict[str, object], end: ClockOffset | None, elapsed_ns: int
+) -> dict[str, object]:
+    """``clocks`` with the pose source's offset measured again at the end (``end``; None for
+    a source whose offset is not measured) and the drift between the two, ns per s."""
+    start = clocks.get("poses")
+    if end is None or not isinstance(start, dict) or elapsed_ns <= 0:
+        return clocks
+    drift = (end.offset_ns - int(start["offset_ns"])) / (elapsed_ns / 1e9)
+    return {**clocks, "poses_at_end": end.record(), "poses_drift_ns_per_s": round(drift, 1)}
 
 
 def _sweep_count(config: RigConfig, cameras: list[Camera], sweeps: int | None) -> int:
