@@ -19,13 +19,13 @@ from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from types import TracebackType
 
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
 from stripescan.drivers.session.session_format import POSE_COLUMNS, format_error, pose_problem
 from stripescan.drivers.session.session_reader import SessionReader
+from stripescan.utils.opened import Opened
 
 Pose = tuple[float, float, float, float, float, float, float]
 
@@ -59,7 +59,7 @@ class ClockOffset:
         return entry
 
 
-class PoseSource(ABC):
+class PoseSource(Opened, ABC):
     """Gives T_world_flange (x y z mm, qx qy qz qw) at a frame time (ns).
 
     A context manager: ``open()`` connects to what it follows (nothing for a file read once),
@@ -87,18 +87,6 @@ class PoseSource(ABC):
         """Measure the clock offset again, now (a scan does at its end, to record the drift);
         None for a source whose offset is given rather than measured."""
         return None
-
-    def __enter__(self) -> PoseSource:
-        self.open()
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        traceback: TracebackType | None,
-    ) -> None:
-        self.close()
 
 
 class FixedPose(PoseSource):

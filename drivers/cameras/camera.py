@@ -14,9 +14,10 @@ from __future__ import annotations
 import time
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
-from types import TracebackType
 
 import numpy as np
+
+from stripescan.utils.opened import Opened
 
 
 @dataclass(frozen=True)
@@ -79,7 +80,7 @@ class PlaybackExhausted(CameraError):
     """There are no more recorded frames for this camera."""
 
 
-class Camera(ABC):
+class Camera(Opened, ABC):
     """A camera: open it (or use it as a context manager), configure it, then grab and retrieve.
 
     Call order: ``open()``, ``configure(...)``, then per image ``grab()`` and ``retrieve()`` (or
@@ -100,18 +101,6 @@ class Camera(ABC):
     @abstractmethod
     def close(self) -> None:
         """Release the device; calling it again, or on a camera never opened, does nothing."""
-
-    def __enter__(self) -> Camera:
-        self.open()
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        traceback: TracebackType | None,
-    ) -> None:
-        self.close()
 
     @abstractmethod
     def configure(

@@ -10,7 +10,6 @@ from __future__ import annotations
 import time
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
-from types import TracebackType
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -20,6 +19,7 @@ from stripescan.drivers.pose_sources import Pose, PoseOutOfRange, PoseSource
 from stripescan.drivers.robots.pose_stream import PoseStream
 from stripescan.drivers.robots.robot_lines import RobotError, pose_fields
 from stripescan.drivers.session.session_format import format_error, pose_problem
+from stripescan.utils.opened import Opened
 from stripescan.utils.validation import FieldError
 
 
@@ -30,7 +30,7 @@ def pose_distance(a: Sequence[float], b: Sequence[float]) -> tuple[float, float]
     return translation, float(np.degrees(relative.magnitude()))
 
 
-class Robot(ABC):
+class Robot(Opened, ABC):
     """A robot arm carrying the sensor: open it (or use it as a context manager), then
     ``move_to`` a pose and ``wait_settled``.
 
@@ -113,18 +113,6 @@ class Robot(ABC):
                     f"for {self.settle_s:g} s)"
                 )
             time.sleep(self.poll_s)
-
-    def __enter__(self) -> Robot:
-        self.open()
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        traceback: TracebackType | None,
-    ) -> None:
-        self.close()
 
 
 class TcpRobot(Robot):
