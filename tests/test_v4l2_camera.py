@@ -622,3 +622,23 @@ def test_real_camera_discards_frames_exposed_before_a_switch(real_camera):
     frame = real_camera.read()
     assert frame.seq >= previous.seq + 2  # at least one frame discarded
     assert frame.t_ns - round(settings.exposure_us * 1000) >= switch_ns
+
+
+@pytest.mark.hardware
+def test_real_camera_lists_its_modes_and_takes_auto_gain_off_and_a_listed_frame_rate():
+    from stripescan.drivers.devices import query_modes
+
+    modes = query_modes(REAL_DEVICE)
+    names = {control.name.lower() for control in modes.controls}
+    sizes = dict(modes.formats)
+    (fmt,) = [f for f in sizes if f.fourcc in ("GREY", "YUYV")][:1]
+    size = next(s for s in sizes[fmt] if s.rates_fps)
+    rate = size.rates_fps[-1]  # the slowest the size offers
+    has_autogain = any("gain" in name and "auto" in name for name in names)
+    with V4L2Camera(
+        "cam0", REAL_DEVICE, frame_rate=rate, auto_gain=False if has_autogain else None
+    ) as camera:
+        settings = camera.configure(
+            width=size.width, height=size.height, pixel_format=fmt.fourcc, exposure_us=EXPOSURE_US
+        )
+        assert (settings.width, settings.height) == (size.width, size.height)
