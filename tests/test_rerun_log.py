@@ -5,8 +5,11 @@ there, and the voxels and the model."""
 from __future__ import annotations
 
 import re
+import signal
+import socket
 import subprocess
 import sys
+import time
 from collections import Counter
 from pathlib import Path
 
@@ -76,3 +79,33 @@ def test_every_frame_pose_and_sweep_is_in_the_recording_with_the_model(recording
 def test_rerun_options_are_refused_for_a_batch(tmp_path, capsys):
     status = main(["replay", str(FIXTURE), str(FIXTURE), "--out", str(tmp_path), "--rerun"])
     assert status == 2 and "not a batch" in capsys.readouterr().err
+
+
+def test_the_recording_streams_to_a_rerun_server_when_one_is_asked_for(tmp_path):
+    """A Rerun server (``rerun --save``: what a viewer receives, saved) gets the replay
+    over gRPC, and no file is written into the output folder."""
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    received = tmp_path / "received.rrd"
+    server = subprocess.Popen(
+        [rerun_tool(), "--port", str(port), "--save", str(received)],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    )  # fmt: skip
+    try:
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline:
+            with socket.socket() as client:
+                if client.connect_ex(("127.0.0.1", port)) == 0:
+                    break
+            time.sleep(0.1)
+        url = f"rerun+http://127.0.0.1:{port}/proxy"
+        out = tmp_path / "replay"
+        status = main(["replay", str(FIXTURE), "--out", str(out), "--nodes", "50", "--quiet",
+                       "--rerun-connect", url])  # fmt: skip
+        assert status == 0 and not (out / "replay.rrd").exists()
+    finally:
+        server.send_signal(signal.SIGINT)
+        server.wait(timeout=30)
+    rows, _ = rows_by_entity(received)
+    assert rows["/world/flange/sensor/cam0/image"] == 92 and rows["/world/model/50/graph"] == 1
