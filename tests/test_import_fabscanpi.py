@@ -15,6 +15,9 @@ from stripescan.calibration.rig_calibration import load_rig_calibration
 from stripescan.cli import main
 from stripescan.config.replay_config import TriangulationSettings
 from stripescan.drivers.session import SessionReader
+from stripescan.triangulation.occupancy import Occupancy
+from stripescan.triangulation.voxels import Lattice, VoxelGrid
+from stripescan.workflows.live_model import take_in
 from stripescan.workflows.session_triangulation import triangulate_session
 from tests.helpers.fabscan import (
     FABSCAN_SCAN,
@@ -200,3 +203,21 @@ def test_the_real_scans_lasers_agree_better_than_the_reference(real_session):
     assert ours["points_1"] >= reference["points_1"], (ours, reference)
     assert ours["p90_0_to_1"] < reference["p90_0_to_1"], (ours, reference)
     assert ours["p90_1_to_0"] < reference["p90_1_to_0"], (ours, reference)
+
+
+@needs_fabscan_scan
+def test_the_occupancy_of_the_real_scan_keeps_its_surface(real_session):
+    """Real stripes (wide, clipped, speckled) seen from 200 turntable positions: each frame one
+    scan of the occupancy map, as a live model takes them. A static bust should stay: at the
+    default 10 mm voxels, 15 of its 756 voxels (2.0 %) end not occupied (laser 0 alone 1.2 %,
+    laser 1 alone 2.8 %), against 48 of 6044 (0.8 %) on the simulated Fig. 10 session. The two
+    lasers' scans are misregistered by about 2.5 mm (see above), so each laser's rays pass
+    through the other's points; at 2 mm voxels that takes 24 % of them, which is the map
+    seeing the two scans disagree."""
+    points = triangulate_session(real_session, TriangulationSettings()).points
+    lattice = Lattice()
+    occupancy = Occupancy(lattice)
+    take_in(occupancy, VoxelGrid(lattice, None), points, np.ones(len(points), dtype=bool))
+    measured = VoxelGrid.from_points(points.points_mm, lattice, None).voxels()
+    lost = np.count_nonzero(~occupancy.occupied(measured.ijk))
+    assert lost <= 0.04 * len(measured), (lost, len(measured))

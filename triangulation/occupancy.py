@@ -23,6 +23,9 @@ same path swept again after its cylinder was carried off (the 256 voxels of its 
   true surface, at the obstacles' edges), 243 of the top go, and 846 of the 948 measured
   within 150 mm of the cylinder's axis; without the 20 mm margin, 72 static voxels end free.
 
+On the real FabScanPi scan (a static bust from 200 turntable positions, wide and clipped
+stripes) 15 of its 756 voxels (2.0 %) end free at these defaults (tests/test_import_fabscanpi).
+
 The defaults: a hit adds 0.85 and a miss -0.41 (OctoMap's probabilities 0.7 and 0.4), and the
 sum is clamped to -2.0 … 0.85 (probability 0.12 … 0.7): one scan's hit is all the evidence a
 voxel keeps, so that the model follows a cell that changes. The log-odds are held densely over

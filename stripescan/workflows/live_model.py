@@ -118,13 +118,7 @@ class LiveModel:
         if settings.bounds_mm is not None:
             low, high = settings.bounds_mm
             inside = np.all((points.points_mm >= low) & (points.points_mm < high), axis=1)
-        for seq in np.unique(points.seq[inside]):
-            frame = inside & (points.seq == seq)
-            measured = self.grid.voxels(min_hits=1)
-            self.occupancy.integrate(points.origin_mm[frame], points.points_mm[frame], measured)
-            self.grid.add(points.points_mm[frame])
-        held = self.grid.voxels(min_hits=1)
-        freed = self.grid.discard(held.ijk[~self.occupancy.occupied(held.ijk)])
+        freed = take_in(self.occupancy, self.grid, points, inside)
         voxels = self.grid.voxels(min_hits=self.config.voxels.min_hits)
         self.updates += 1
         for network in self.networks.values():
@@ -191,3 +185,16 @@ class LiveModel:
         report.update(modelling_report(modelling))
         write_yaml(staging / MODEL_YAML, report)
         put_in_place(staging, out)
+
+
+def take_in(occupancy: Occupancy, grid: VoxelGrid, points: StripePoints, chosen: np.ndarray) -> int:
+    """The ``chosen`` (N,) of ``points`` into the map and the grid, frame by frame (each frame
+    one scan, tested against the voxels measured before it); then the grid forgets the voxels
+    the map no longer calls occupied. Returns how many it forgot."""
+    for seq in np.unique(points.seq[chosen]):
+        frame = chosen & (points.seq == seq)
+        measured = grid.voxels(min_hits=1) if len(grid) else None
+        occupancy.integrate(points.origin_mm[frame], points.points_mm[frame], measured)
+        grid.add(points.points_mm[frame])
+    held = grid.voxels(min_hits=1)
+    return grid.discard(held.ijk[~occupancy.occupied(held.ijk)])
