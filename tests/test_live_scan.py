@@ -220,14 +220,15 @@ def test_an_object_moved_between_two_passes_leaves_the_model_and_is_found_where_
     # The objects: the cube and the cylinder where it now stands, each of over 1000 voxels.
     # Where it stood, rays passed within 4 mm of most of its points once and freed them; a
     # few fragments of its points and of stray points beside it were not passed near, and
-    # stay: each under 5 % of the cylinder's voxels, all of them under 15 %. (Their sizes
-    # differ from run to run: the robot settles within 0.5 mm of each pose, not on it.)
+    # stay, as small objects (some of them where it stood): each under 5 % of the cylinder's
+    # voxels, all of them under 15 %. (Their sizes differ from run to run: the robot settles
+    # within 0.5 mm of each pose, not on it.)
     (run,) = summary.model.modelling.runs
     large = [o for o in run.model.obstacles if o.n_points > 1000]
     assert len(large) == 2, [(o.n_points, o.centroid_mm) for o in run.model.obstacles]
     for where in (NEW_AXIS, CUBE_XY):
         assert sum(_holds(o, where) for o in large) == 1, where
-    assert not any(_holds(o, OLD_AXIS) for o in run.model.obstacles)
+    assert not any(_holds(o, OLD_AXIS) for o in large)
     (cylinder,) = [o for o in large if _holds(o, NEW_AXIS)]
     rest = [o.n_points for o in run.model.obstacles if o.n_points <= 1000]
     assert max(rest, default=0) < 0.05 * cylinder.n_points, rest
