@@ -153,12 +153,17 @@ class PoseTrack:
         if self.times_ns[row] == t_ns:
             return self.poses[row]
         before, after = self.times_ns[row - 1], self.times_ns[row]
-        fraction = (t_ns - before) / (after - before)
-        a, b = np.asarray(self.poses[row - 1]), np.asarray(self.poses[row])
-        position = (1 - fraction) * a[:3] + fraction * b[:3]
-        slerp = Slerp([0.0, 1.0], Rotation.from_quat([a[3:], b[3:]]))
-        quaternion = slerp(fraction).as_quat(canonical=True)
-        return tuple(float(v) for v in (*position, *quaternion))  # type: ignore[return-value]
+        return between(self.poses[row - 1], self.poses[row], (t_ns - before) / (after - before))
+
+
+def between(a: Sequence[float], b: Sequence[float], fraction: float) -> Pose:
+    """The pose ``fraction`` (0 … 1) of the way from pose ``a`` to pose ``b``: the position
+    linearly, the rotation by SLERP (the quaternion with w >= 0)."""
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    position = (1 - fraction) * a[:3] + fraction * b[:3]
+    slerp = Slerp([0.0, 1.0], Rotation.from_quat([a[3:], b[3:]]))
+    quaternion = slerp(fraction).as_quat(canonical=True)
+    return tuple(float(v) for v in (*position, *quaternion))  # type: ignore[return-value]
 
 
 class PoseLog(PoseSource):

@@ -21,10 +21,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from types import TracebackType
 
-import numpy as np
-from scipy.spatial.transform import Rotation, Slerp
-
-from stripescan.drivers.pose_sources import Pose
+from stripescan.drivers.pose_sources import Pose, between
 from stripescan.drivers.robots.robot import pose_distance
 from stripescan.drivers.robots.robot_lines import decode, encode, pose_fields, read_pose
 from stripescan.drivers.session.session_format import SessionFormatError, pose_problem
@@ -47,11 +44,8 @@ class _Motion:
         if self.duration_ns <= 0 or t_ns >= self.t0_ns + self.duration_ns:
             return self.end
         u = max(0.0, (t_ns - self.t0_ns) / self.duration_ns)
-        s = u * u * (3.0 - 2.0 * u)  # smoothstep: zero speed at both ends
-        a, b = np.asarray(self.start), np.asarray(self.end)
-        position = (1 - s) * a[:3] + s * b[:3]
-        quaternion = Slerp([0.0, 1.0], Rotation.from_quat([a[3:], b[3:]]))(s).as_quat()
-        return tuple(float(v) for v in (*position, *quaternion))  # type: ignore[return-value]
+        # Smoothstep: zero speed at both ends.
+        return between(self.start, self.end, u * u * (3.0 - 2.0 * u))
 
 
 class RobotEmulator:

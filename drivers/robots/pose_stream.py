@@ -25,6 +25,7 @@ from stripescan.drivers.robots.robot_lines import (
     read_pose,
 )
 from stripescan.drivers.session.session_format import SessionFormatError
+from stripescan.utils.validation import is_int
 
 
 class PoseStream(PoseSource):
@@ -117,7 +118,7 @@ class PoseStream(PoseSource):
             reply = self.request("clock")
             received = time.monotonic_ns()
             robot_ns = reply.get("t_ns")
-            if not isinstance(robot_ns, int) or isinstance(robot_ns, bool):
+            if not is_int(robot_ns):
                 raise RobotError(
                     f"robot {self.address}: clock reply: t_ns: expected an integer (ns), "
                     f"found {robot_ns!r}"

@@ -33,13 +33,13 @@ from typing import Any
 import numpy as np
 from mcap.writer import CompressionType, Writer
 from rosbags.typesys import Stores, get_typestore
-from scipy.spatial.transform import Rotation
 
 from stripescan.calibration.camera_info import read_rectification
 from stripescan.calibration.rectification import Rectification
 from stripescan.drivers.session import SessionReader
 from stripescan.drivers.session.session_format import FrameRecord
 from stripescan.triangulation.ply import read_ply_fields
+from stripescan.utils.transforms import matrix_to_pose
 from stripescan.workflows.session_triangulation import session_calibration
 
 MM_PER_M = 1000.0
@@ -99,7 +99,7 @@ def export_mcap(
                 if stamp not in pose_stamps:
                     pose_stamps.add(stamp)
                     tf = _T["tf2_msgs/msg/TFMessage"](
-                        transforms=[_transform(WORLD, FLANGE, _pose_matrix(frame.pose), stamp)]
+                        transforms=[_transform(WORLD, FLANGE, frame.T_world_flange, stamp)]
                     )
                     writer.write("/tf", "tf2_msgs/msg/TFMessage", tf, stamp)
                 if stamp not in laser_stamps:
@@ -172,17 +172,11 @@ def _header(frame_id: str, stamp_ns: int) -> Any:
     return _T["std_msgs/msg/Header"](stamp=_time(stamp_ns), frame_id=frame_id)
 
 
-def _pose_matrix(pose: tuple[float, ...]) -> np.ndarray:
-    T = np.eye(4)
-    T[:3, :3] = Rotation.from_quat(pose[3:]).as_matrix()
-    T[:3, 3] = pose[:3]
-    return T
-
-
 def _transform(parent: str, child: str, T_mm: np.ndarray, stamp_ns: int) -> Any:
     """``geometry_msgs/msg/TransformStamped`` of ``child`` in ``parent`` (4x4, mm → m)."""
-    x, y, z = (float(v) / MM_PER_M for v in T_mm[:3, 3])
-    qx, qy, qz, qw = (float(v) for v in Rotation.from_matrix(T_mm[:3, :3]).as_quat())
+    position, quaternion = matrix_to_pose(T_mm)
+    x, y, z = (float(v) / MM_PER_M for v in position)
+    qx, qy, qz, qw = (float(v) for v in quaternion)
     return _T["geometry_msgs/msg/TransformStamped"](
         header=_header(parent, stamp_ns),
         child_frame_id=child,

@@ -27,6 +27,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from stripescan.modeling.mesh_export import cluster_colours
+from stripescan.utils.transforms import matrix_to_pose
 
 if TYPE_CHECKING:
     from stripescan.calibration.rig_calibration import RigCalibration
@@ -171,9 +172,5 @@ class RerunLog:
 
 def _transform(rr: Any, T: np.ndarray) -> Any:
     """A 4x4 rigid transform (mm) as the child's pose in its parent."""
-    from scipy.spatial.transform import Rotation
-
-    quaternion = Rotation.from_matrix(np.asarray(T)[:3, :3]).as_quat()
-    return rr.Transform3D(
-        translation=np.asarray(T)[:3, 3], quaternion=rr.Quaternion(xyzw=quaternion)
-    )
+    position, quaternion = matrix_to_pose(T)
+    return rr.Transform3D(translation=position, quaternion=rr.Quaternion(xyzw=quaternion))

@@ -30,7 +30,7 @@ from stripescan.calibration.rig_calibration import (
 )
 from stripescan.config.replay_config import ReplayConfig
 from stripescan.config.rig_config import CameraConfig, RigConfig
-from stripescan.drivers.cameras.camera import Camera
+from stripescan.drivers.cameras.camera import Camera, realtime_of
 from stripescan.drivers.pose_sources import ClockOffset, PoseSource
 from stripescan.drivers.robots.robot import Robot
 from stripescan.drivers.session import CameraSpec, SessionReader, SessionWriter
@@ -199,10 +199,7 @@ def _go_to(robot: Robot, config: RigConfig, sweep: int) -> None:
 def _clocks(poses: PoseSource) -> dict[str, object]:
     """session.yaml's ``clocks``: CLOCK_REALTIME against CLOCK_MONOTONIC on this host now, and
     the pose source's clock against the frame clock where it has one of its own (ns)."""
-    before = time.monotonic_ns()
-    realtime = time.time_ns()
-    after = time.monotonic_ns()
-    clocks: dict[str, object] = {"realtime_minus_monotonic_ns": realtime - (before + after) // 2}
+    clocks: dict[str, object] = {"realtime_minus_monotonic_ns": realtime_of(0)}
     clock = poses.clock()
     if clock is not None:
         clocks["poses"] = clock.record()
