@@ -252,3 +252,19 @@ def _near(points: np.ndarray, axis_xy) -> int:
     stood on)."""
     close = np.hypot(points[:, 0] - axis_xy[0], points[:, 1] - axis_xy[1]) < 75 + 15
     return int(np.count_nonzero(close & (points[:, 2] > 40)))
+
+
+def test_a_robot_gone_after_the_last_sweep_leaves_the_start_clock_and_the_session_whole():
+    from stripescan.drivers.robots.pose_stream import PoseStream
+    from stripescan.workflows.scanning import _remeasured, _with_drift
+
+    with RobotEmulator(fixture_pose(0)) as robot:
+        stream = PoseStream(robot.address, timeout_s=1.0)
+        stream.open()
+        start = stream.clock()
+    try:
+        assert _remeasured(stream) is None  # the robot hung up: nothing to measure against
+    finally:
+        stream.close()
+    clocks = {"poses": start.record()}
+    assert _with_drift(clocks, None, 10**9) == clocks

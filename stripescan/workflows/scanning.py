@@ -33,6 +33,7 @@ from stripescan.config.rig_config import CameraConfig, RigConfig
 from stripescan.drivers.cameras.camera import Camera, realtime_of
 from stripescan.drivers.pose_sources import ClockOffset, PoseSource
 from stripescan.drivers.robots.robot import Robot
+from stripescan.drivers.robots.robot_lines import RobotError
 from stripescan.drivers.session import CameraSpec, SessionReader, SessionWriter
 from stripescan.drivers.session.session_format import format_error
 from stripescan.drivers.sweep import Sweeper
@@ -167,7 +168,7 @@ def scan(
             else partial(_after_sweep, out, live, log),
         )
         board.disarm()
-        writer.set_clocks(_with_drift(clocks, poses.remeasure(), time.monotonic_ns() - clocks_at))
+        writer.set_clocks(_with_drift(clocks, _remeasured(poses), time.monotonic_ns() - clocks_at))
     return ScanSummary(
         path=out,
         sweeps=count,
@@ -204,6 +205,15 @@ def _clocks(poses: PoseSource) -> dict[str, object]:
     if clock is not None:
         clocks["poses"] = clock.record()
     return clocks
+
+
+def _remeasured(poses: PoseSource) -> ClockOffset | None:
+    """The pose source's offset measured again, now every frame is written; None when it
+    cannot be (a robot that hung up after the last sweep has no say in the frames taken)."""
+    try:
+        return poses.remeasure()
+    except RobotError:
+        return None
 
 
 def _with_drift(
