@@ -137,9 +137,7 @@ class VoxelGrid:
         if np.isnan(points).any():
             raise ValueError(f"{int(np.isnan(points).any(axis=1).sum())} points have nan")
         total = len(points)
-        if self.bounds_mm is not None:
-            low, high = self.bounds_mm
-            points = points[np.all((points >= low) & (points < high), axis=1)]
+        points = points[self.inside(points)]
         keys = _pack(self.lattice.index(points))
         unique, which = np.unique(keys, return_inverse=True)
         hits = np.bincount(which, minlength=len(unique))
@@ -151,6 +149,15 @@ class VoxelGrid:
         self._points += len(points)
         self._outside += total - len(points)
         return len(points)
+
+    def inside(self, points_mm: np.ndarray) -> np.ndarray:
+        """(N,) which of the points (N, 3) mm the bounds accept: in [low, high) on every axis,
+        all of them when the grid is unbounded."""
+        points = np.asarray(points_mm, dtype=np.float64).reshape(-1, 3)
+        if self.bounds_mm is None:
+            return np.ones(len(points), dtype=bool)
+        low, high = self.bounds_mm
+        return np.all((points >= low) & (points < high), axis=1)
 
     def merge(self, other: VoxelGrid) -> None:
         """Add ``other``'s voxels here: the result is this grid as if it had been given

@@ -114,11 +114,7 @@ class LiveModel:
         points = triangulate_session(
             reader, settings, rig=session_calibration(reader), sweeps=[sweep]
         ).points
-        inside = np.ones(len(points), dtype=bool)
-        if settings.bounds_mm is not None:
-            low, high = settings.bounds_mm
-            inside = np.all((points.points_mm >= low) & (points.points_mm < high), axis=1)
-        freed = take_in(self.occupancy, self.grid, points, inside)
+        freed = take_in(self.occupancy, self.grid, points, self.grid.inside(points.points_mm))
         voxels = self.grid.voxels(min_hits=self.config.voxels.min_hits)
         self.updates += 1
         for network in self.networks.values():

@@ -97,10 +97,7 @@ class Triangulation:
         point crossed, for the points inside the grid's bounds: the free space is held densely
         over their extent, so a stray point far outside would make it vast."""
         points = self.points
-        inside = np.ones(len(points), dtype=bool)
-        if self.grid.bounds_mm is not None:
-            low, high = self.grid.bounds_mm
-            inside = np.all((points.points_mm >= low) & (points.points_mm < high), axis=1)
+        inside = self.grid.inside(points.points_mm)
         return FreeSpace.carve(
             points.origin_mm[inside], points.points_mm[inside], self.grid.lattice
         )
