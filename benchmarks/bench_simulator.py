@@ -33,7 +33,7 @@ def _frames(renderer: Renderer, imaging, T: np.ndarray, sweep: int, recast: bool
         if recast and slot:
             hits = renderer.cast_camera(T, 0)
             ambient = renderer.radiance(hits, 0, None)
-        light = None if laser is None else renderer.radiance(hits, 0, laser)
+        light = None if laser is None else renderer.radiance(hits, 0, [laser])
         images.append(imaging.expose(ambient, light, frame_rng(0, sweep, 0, slot)))
     return images
 

@@ -24,7 +24,7 @@ def run() -> list[Figure]:
     result = triangulate_session(reader)
     truth = read_true_stripes(reader.truth_dir)
     points = result.points
-    matched, index = match_to_truth(points.seq, points.line, truth)
+    matched, index = match_to_truth(points.seq, points.laser, points.line, truth)
     error = np.linalg.norm(points.points_mm[matched] - truth.points_mm[index], axis=1)
     figures = []
     for k, camera in enumerate(spec.id for spec in reader.cameras):

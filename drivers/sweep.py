@@ -1,11 +1,12 @@
-"""The scanning rig in motion: one sweep is the ambient frame, then each laser in turn.
+"""The scanning rig in motion: one sweep is the ambient frame, then each laser in turn, or
+(``together``) every laser at once.
 
 For every step of a sweep the rig sets the lasers (all off for the ambient frame, else exactly
-one on), tells the cameras when the light changed so they drop stale frames, lets the light
-settle, grabs every camera back to back, retrieves the images, asks the board whether the laser
-is still on (so that a frame is labelled a laser frame only when the board says it was lit),
-and switches the laser off again before anything is written: a laser is on only while frames
-are being taken.
+one on, or all of them), tells the cameras when the light changed so they drop stale frames,
+lets the light settle, grabs every camera back to back, retrieves the images, asks the board
+whether the lasers are still on (so that a frame is labelled a laser frame only when the board
+says it was lit), and switches the lasers off again before anything is written: a laser is on
+only while frames are being taken.
 """
 
 from __future__ import annotations
@@ -17,13 +18,18 @@ from dataclasses import dataclass
 from stripescan.drivers.boards.laser_board import BoardError, LaserBoard
 from stripescan.drivers.cameras.camera import Camera, CameraError, Frame
 from stripescan.drivers.pose_sources import Pose, PoseSource
-from stripescan.drivers.session.session_format import AMBIENT_LASER, SessionFormatError
+from stripescan.drivers.session.session_format import (
+    ALL_LASERS,
+    AMBIENT_LASER,
+    SessionFormatError,
+)
 from stripescan.drivers.session.session_writer import SessionWriter
 
 
 @dataclass(frozen=True)
 class SweepFrame:
-    """One captured image with the laser that was on (-1: none) and T_world_flange (mm, xyzw)."""
+    """One captured image with the laser that was on (-1: none, -2: all the sweep's) and
+    T_world_flange (mm, xyzw)."""
 
     frame: Frame
     sweep: int
@@ -36,8 +42,10 @@ class Sweeper:
 
     ``lasers`` are the board's laser ids in the order a sweep switches them; ``settle_s`` is
     the wait after a switch before grabbing (s), for the diode and the camera's current
-    exposure; ``interval_s`` the least time between the starts of two sweeps (s). The cameras,
-    board and pose source are opened and closed by the caller.
+    exposure; ``interval_s`` the least time between the starts of two sweeps (s). With
+    ``together`` a sweep takes one frame per camera with all of ``lasers`` on at once (laser
+    -2) instead of one per laser. The cameras, board and pose source are opened and closed by
+    the caller.
     """
 
     def __init__(
@@ -49,6 +57,7 @@ class Sweeper:
         lasers: Sequence[int],
         settle_s: float = 0.03,
         interval_s: float = 0.0,
+        together: bool = False,
     ) -> None:
         if not cameras:
             raise ValueError("Sweeper: at least one camera is needed")
@@ -63,21 +72,26 @@ class Sweeper:
         self.cameras = tuple(cameras)
         self.board = board
         self.poses = poses
-        self.steps = (AMBIENT_LASER, *lasers)
+        self.steps = (AMBIENT_LASER, ALL_LASERS) if together else (AMBIENT_LASER, *lasers)
+        self._together_mask = sum(1 << laser for laser in lasers)
         self.settle_s = settle_s
         self.interval_s = interval_s
 
     def capture(
         self, sweep: int, laser: int, cameras: Iterable[Camera] | None = None
     ) -> list[SweepFrame]:
-        """Take one frame per camera with ``laser`` on (-1: all off); the laser is off after.
+        """Take one frame per camera with ``laser`` on (-1: all off, -2: all of the sweep's
+        lasers on); the lasers are off after.
 
         Returns SweepFrames in camera order. Any failure switches the lasers off before it
         propagates.
         """
         chosen = self.cameras if cameras is None else tuple(cameras)
         try:
-            self.board.set_laser(laser)
+            if laser == ALL_LASERS:
+                self.board.set_mask(self._mask_of(laser))
+            else:
+                self.board.set_laser(laser)
             switched_ns = time.monotonic_ns()
             for camera in self.cameras:
                 camera.lighting_changed(laser, switched_ns)
@@ -94,14 +108,19 @@ class Sweeper:
                 self.board.all_off()
         return [SweepFrame(frame, sweep, laser, self.poses.pose_at(frame.t_ns)) for frame in frames]
 
+    def _mask_of(self, laser: int) -> int:
+        """The board's laser mask with ``laser`` on (-2: all of the sweep's lasers)."""
+        return self._together_mask if laser == ALL_LASERS else 1 << laser
+
     def _check_still_on(self, laser: int) -> None:
         """The board's own state after the frames: ``laser`` still on, so on through their
         exposures (a laser the board switched off stays off until commanded); BoardError
         else, so that no frame taken in the dark is labelled a laser frame."""
         state = self.board.status()
-        if not state.armed or state.mask != 1 << laser:
+        if not state.armed or state.mask != self._mask_of(laser):
+            which = "the lasers were" if laser == ALL_LASERS else f"laser {laser} was"
             raise BoardError(
-                f"laser {laser} was not on when its frames had been taken (the board reports "
+                f"{which} not on when the frames had been taken (the board reports "
                 f"armed {state.armed}, mask {state.mask}, fault {state.fault}): the settle time "
                 "plus the exposure must stay within the board's max_on_ms"
             )

@@ -15,6 +15,7 @@ from stripescan.calibration.rig_calibration import load_rig_calibration
 from stripescan.cli import main
 from stripescan.config.replay_config import TriangulationSettings
 from stripescan.drivers.session import SessionReader
+from stripescan.triangulation.lasers_together import laser_order
 from stripescan.triangulation.occupancy import Occupancy
 from stripescan.triangulation.voxels import Lattice, VoxelGrid
 from stripescan.workflows.live_model import take_in
@@ -22,6 +23,7 @@ from stripescan.workflows.session_triangulation import triangulate_session
 from tests.helpers.fabscan import (
     FABSCAN_SCAN,
     cross_laser_agreement,
+    lasers_lit_together,
     needs_fabscan_scan,
     reference_scan_points,
 )
@@ -221,3 +223,28 @@ def test_the_occupancy_of_the_real_scan_keeps_its_surface(real_session):
     measured = VoxelGrid.from_points(points.points_mm, lattice, None).voxels()
     lost = np.count_nonzero(~occupancy.occupied(measured.ijk))
     assert lost <= 0.04 * len(measured), (lost, len(measured))
+
+
+@needs_fabscan_scan
+def test_the_real_scan_with_both_lasers_lit_at_once_tells_their_stripes_apart(
+    real_session, tmp_path
+):
+    """Both lasers' real frames lit together (each pixel the brighter of the two): their
+    planes cross at the turntable's axis, so the order along a row changes with depth and
+    tells nothing; the image regions and the segments along each stripe do. The same check
+    as for the lasers one by one, the same bounds. Measured: 82,743 and 92,036 points, median
+    2.45 and 2.46 mm, p90 6.78 and 6.76 mm (one by one 96,502 and 95,233, 2.58 and 2.50,
+    6.90 and 6.47; the reference 78,715 and 79,312, 3.38 and 3.46, 7.35 and 6.94). Where both
+    stripes cross one row's region, a part of what is lit stays ambiguous and is dropped."""
+    together = lasers_lit_together(real_session, tmp_path / "together")
+    assert laser_order(load_rig_calibration(together / "calibration" / "rig.yaml"), 0) is None
+    result = triangulate_session(together, TriangulationSettings())
+    assert "order" not in result.labelled and result.labelled["continuity"] > 0
+    points, laser = result.points.points_mm, result.points.laser
+    ours = cross_laser_agreement(points[laser == 0], points[laser == 1])
+    reference = cross_laser_agreement(*reference_scan_points())
+    assert ours["median_0_to_1"] <= 3.0 and ours["median_1_to_0"] <= 3.0, ours
+    for key in ("points_0", "points_1"):
+        assert ours[key] >= reference[key], (ours, reference)
+    for key in ("p90_0_to_1", "p90_1_to_0"):
+        assert ours[key] < reference[key], (ours, reference)

@@ -28,6 +28,7 @@ from stripescan.workflows.scanning import ModelSettings, scan
 from stripescan.workflows.session_triangulation import triangulate_session
 from tests.conftest import ROOT, SESSIONS
 from tests.test_rerun_log import rows_by_entity
+from tests.test_scan import command_masks
 
 FIXTURE = SESSIONS / "fig10"
 SCENE = ROOT / "fixtures" / "scenes" / "fig10.yaml"
@@ -45,10 +46,13 @@ def fixture_pose(sweep: int) -> tuple[float, ...]:
     return SessionReader(FIXTURE).sweeps()[sweep][0].pose
 
 
-def live_rig(tmp_path: Path, robot: str, sweeps=SWEEPS, scene: Path = SCENE) -> Path:
+def live_rig(
+    tmp_path: Path, robot: str, sweeps=SWEEPS, scene: Path = SCENE, mode: str = "sequential"
+) -> Path:
     """The live rig file with absolute paths, the robot at ``robot``, the path through the
-    fixture's poses of ``sweeps`` and the cameras rendering ``scene``."""
+    fixture's poses of ``sweeps``, the cameras rendering ``scene`` and the sweep's ``mode``."""
     data = yaml.safe_load(LIVE_RIG.read_text())
+    data["sweep"]["mode"] = mode
     data["calibration"] = str(FIXTURE / "calibration" / "rig.yaml")
     for camera in data["cameras"]:
         camera["scene"] = str(scene)
@@ -81,6 +85,23 @@ def live_session(tmp_path_factory) -> tuple[Path, RobotEmulator, float]:
             assert status == 0
             assert board.mask == 0
     return out, robot, seconds
+
+
+@pytest.fixture(scope="module")
+def together_session(tmp_path_factory) -> tuple[Path, list[int]]:
+    """The live scan's sweeps again with every laser on at once, and the masks the board was
+    set to."""
+    tmp = tmp_path_factory.mktemp("together")
+    with RobotEmulator(fixture_pose(0)) as robot:
+        rig = live_rig(tmp, robot.address, mode="together")
+        out = tmp / "session"
+        with BoardEmulator() as board:
+            status = main(["scan", "--rig", str(rig), "--board", board.device, "--out", str(out),
+                           "--quiet"])  # fmt: skip
+            assert status == 0
+            assert board.mask == 0
+            masks = command_masks(board)
+    return out, masks
 
 
 def test_the_robot_is_driven_along_the_path_and_the_session_records_where_it_was(live_session):
@@ -140,6 +161,42 @@ def test_the_live_images_triangulate_onto_the_scene_where_the_recorded_poses_say
         assert len(measured) > 2000
         distance, _ = cKDTree(truth.points_mm[true_sweep == sweep]).query(measured)
         assert np.median(distance) < 0.5 and np.percentile(distance, 95) < 2.0
+
+
+def test_with_the_lasers_together_a_sweep_is_two_frames_whose_lines_find_their_lasers(
+    live_session, together_session
+):
+    """Every laser on at once: per camera an ambient frame and one lit by all three (the board
+    set to all three, then off); each line is given the laser whose true stripe it lies on, and
+    a sweep yields nearly the points of a sweep with the lasers one by one."""
+    out, masks = together_session
+    reader = SessionReader(out)
+    assert reader.info["format_version"] == 4 and reader.complete
+    for frames in reader.sweeps().values():
+        assert sorted((f.camera, f.laser) for f in frames) == [
+            ("cam0", -2), ("cam0", -1), ("cam1", -2), ("cam1", -1)]  # fmt: skip
+    assert masks == [0] * (masks[:1] == [0]) + [0b111, 0] * len(SWEEPS)
+    together = triangulate_session(out)
+    sequential = triangulate_session(live_session[0]).points
+    assert together.labelled["agreement"] > together.labelled["ambiguous"] * 20
+    truth = read_true_stripes(FIXTURE / "truth")
+    sweep_of = {frame.seq: frame.sweep for frame in SessionReader(FIXTURE).frames}
+    true_sweep = np.array([sweep_of[seq] for seq in truth.seq])
+    points = together.points
+    for live, sweep in enumerate(SWEEPS):
+        for laser in (0, 1, 2):
+            mine = (points.sweep == live) & (points.laser == laser)
+            alone = (sequential.sweep == live) & (sequential.laser == laser)
+            assert np.count_nonzero(mine) > 0.98 * np.count_nonzero(alone)
+            on = (true_sweep == sweep) & (truth.laser == laser)
+            own, _ = cKDTree(truth.points_mm[on]).query(points.points_mm[mine])
+            other, _ = cKDTree(truth.points_mm[~on & (true_sweep == sweep)]).query(
+                points.points_mm[mine]
+            )
+            # Measured: 0.04-0.11 mm, as one by one; the few points off their true stripe
+            # (0-26 per laser and sweep) are off it one by one too, and none lies on another's.
+            assert np.median(own) < 0.5
+            assert np.count_nonzero((own > 2.0) & (other < 1.0)) <= 0.005 * len(own)
 
 
 def test_the_scan_grows_its_model_into_the_session(live_session, capsys):

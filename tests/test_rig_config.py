@@ -60,6 +60,7 @@ def test_bundled_rig_files_load():
         (set_field("poses.source", "gps"), "field 'poses.source': expected one of"),
         (set_field("poses.file", "p.csv"), "field 'poses.file': expected a key of a session"),
         (set_field("sweep.count", 0), "field 'sweep.count': expected a whole number"),
+        (set_field("sweep.mode", "parallel"), "field 'sweep.mode': expected one of"),
         (
             set_field("poses", {"source": "robot"}),
             "field 'robot': expected a robot, for poses from source robot",
@@ -98,6 +99,12 @@ def test_mistakes_name_the_file_and_field(tmp_path, edit, message):
         load_rig_config(path)
     assert str(error.value).startswith(str(path)), str(error.value)
     assert message in str(error.value)
+
+
+def test_the_sweep_mode_is_sequential_unless_the_lasers_are_asked_for_together(tmp_path):
+    assert not load_rig_config(RIGS / "fig10-playback.yaml").together
+    together = load_rig_config(playback_rig_file(tmp_path, set_field("sweep.mode", "together")))
+    assert together.together
 
 
 def test_cameras_must_be_those_of_the_calibration(tmp_path):

@@ -350,7 +350,7 @@ def test_a_laser_the_board_switched_off_labels_no_frame(tmp_path, capsys):
                        "--sweeps", "1", "--quiet"])  # fmt: skip
         assert "max-on" in [event.reason for event in emulator.events()]
     assert status == 1
-    assert "laser 0 was not on when its frames had been taken" in capsys.readouterr().err
+    assert "laser 0 was not on when the frames had been taken" in capsys.readouterr().err
     assert [frame.laser for frame in SessionReader(out)] == [-1, -1]
 
 

@@ -108,6 +108,28 @@ def test_realtime_stamps_are_refused_where_the_session_has_no_room_or_they_are_n
         SessionReader(session)
 
 
+def test_a_session_with_the_lasers_together_holds_frames_of_all_of_them_on(tmp_path):
+    """Format 4: laser -2 (every laser on together) beside -1, written, resumed and read
+    back; a laser of the session alone is still a laser, another value is refused."""
+    session = tmp_path / "s"
+    frame = {"sweep": 0, "exposure_us": 1.0, "pose": POSE, "t_ns": 1}
+    writer = SessionWriter(
+        session, rig_name="r", cameras=CAMERAS, lasers=LASERS, lasers_together=True
+    )
+    writer.write_frame(image_for(0), camera="cam0", laser=-1, t_realtime_ns=3, **frame)
+    writer.write_frame(image_for(1), camera="cam0", laser=-2, **frame)
+    with pytest.raises(SessionFormatError, match=r"laser: expected -1 \(all off\), -2 \(all on "):
+        writer.write_frame(image_for(2), camera="cam1", laser=-3, **frame)
+    writer.close("aborted")
+    with SessionWriter.resume(session) as resumed:
+        resumed.write_frame(image_for(3), camera="cam1", laser=-2, **frame)
+    reader = SessionReader(session)
+    assert reader.info["format_version"] == 4 and reader.complete
+    assert [(f.camera, f.laser, f.t_realtime_ns) for f in reader.frames] == [
+        ("cam0", -1, 3), ("cam0", -2, None), ("cam1", -2, None)]  # fmt: skip
+    assert np.array_equal(reader.read_image(reader.frames[2]), image_for(3))
+
+
 def test_a_colour_session_holds_its_frames_and_says_where_they_came_from(tmp_path: Path):
     """BGR3 frames are stored in colour, byte for byte, in a version 2 session; an imported
     session marks its lossy source."""
@@ -523,7 +545,8 @@ def test_torn_middle_row_is_an_error(tmp_path: Path) -> None:
         ("qx", "abc", "qx: expected a number, found 'abc'"),
         ("x", "inf", "x: expected a finite number, found 'inf'"),
         ("camera", "cam7", "camera: expected one of ('cam0', 'cam1'), found 'cam7'"),
-        ("laser", "5", "laser: expected -1 or one of (0, 1, 2), found 5"),
+        ("laser", "5", "laser: expected -1 (all off) or one of the session's lasers (0, 1, 2)"),
+        ("laser", "-2", "laser: expected -1 (all off) or one of the session's lasers (0, 1, 2)"),
         ("exposure_us", "-3.0", "exposure_us: expected a positive number (µs), found -3.0"),
         ("qw", "0.5", "pose: expected a unit quaternion"),
         (

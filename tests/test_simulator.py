@@ -11,10 +11,12 @@ import pytest
 import yaml
 
 from stripescan.calibration.rig_calibration import load_rig_calibration
+from stripescan.cli import main
 from stripescan.config.scene import load_scene
 from stripescan.drivers.session import SessionReader
 from stripescan.simulator.record import STRIPES_FILE, VOXELS_FILE, simulate
 from stripescan.simulator.simulated_rig import read_sim_rig
+from stripescan.simulator.truth_files import read_true_stripes
 from stripescan.utils.transforms import invert
 from stripescan.utils.validation import FieldError
 from tests.helpers.simulated import floor_and, read_truth, short_scene
@@ -191,3 +193,41 @@ def test_a_simulated_camera_has_as_many_coefficients_as_its_model(tmp_path, fiel
     fisheye = {**camera, "distortion_model": "equidistant", "distortion": [0.1, 0, 0, 0]}
     rig = read_sim_rig(tmp_path / "scene.yaml", {"cameras": [fisheye]})
     assert rig.cameras[0].distortion_model == "equidistant"
+
+
+def test_with_the_lasers_together_a_frame_is_lit_by_all_three_and_its_truth_holds_each(
+    short_session, tmp_path
+):
+    """`simulate --lasers-together`: per camera the same ambient frame as a sweep one laser at
+    a time, then one frame whose light above it is the three lasers' frames' light added
+    (within the noise of four frames: measured a median of 1 DN), and the truth of each
+    laser's stripe in it, the one-by-one sweep's."""
+    scene = short_scene(tmp_path, sweeps=1)
+    out = tmp_path / "together"
+    assert main(["simulate", str(scene), "--out", str(out), "--lasers-together", "--quiet"]) == 0
+    together, alone = SessionReader(out), SessionReader(short_session)
+    assert together.info["format_version"] == 4
+    assert [(f.laser, f.camera) for f in together.frames] == [
+        (laser, cam) for laser in (-1, -2) for cam in ("cam0", "cam1")
+    ]
+
+    def image(reader: SessionReader, camera: str, laser: int) -> np.ndarray:
+        frame = next(f for f in reader.sweeps()[0] if (f.camera, f.laser) == (camera, laser))
+        return reader.read_image(frame).astype(np.float64)
+
+    for camera in ("cam0", "cam1"):
+        ambient = image(alone, camera, -1)
+        assert np.array_equal(image(together, camera, -1), ambient)
+        lit = image(together, camera, -2)
+        added = sum(image(alone, camera, laser) - ambient for laser in (0, 1, 2))
+        stripes = (added > 20) & (lit < 250)
+        assert np.count_nonzero(stripes) > 3000
+        assert np.median(np.abs(lit - ambient - added)[stripes]) <= 2.0
+    truth = read_true_stripes(out / "truth")
+    truth_alone = read_true_stripes(short_session / "truth")
+    seq_alone = {(f.camera, f.laser): f.seq for f in alone.sweeps()[0]}
+    for frame in together.sweeps()[0]:
+        for laser in (0, 1, 2) if frame.laser == -2 else ():
+            mine = (truth.seq == frame.seq) & (truth.laser == laser)
+            same = truth_alone.seq == seq_alone[frame.camera, laser]
+            assert np.array_equal(truth.points_mm[mine], truth_alone.points_mm[same])

@@ -31,7 +31,7 @@ def truth():
 def _errors(result, truth):
     """Per matched point: 3D error (mm), centre error (px), error gain (mm/px), camera, laser."""
     points = result.points
-    matched, index = match_to_truth(points.seq, points.line, truth)
+    matched, index = match_to_truth(points.seq, points.laser, points.line, truth)
     rig = load_rig_calibration(FIG10 / "calibration" / "rig.yaml")
     pixels = np.column_stack([points.centre_px, points.line])[matched]
     camera, laser = points.camera[matched], points.laser[matched]

@@ -18,8 +18,10 @@ from scipy.spatial.transform import Rotation
 from stripescan.utils.validation import FieldError, is_finite_real, is_int, is_positive_finite
 
 # A session is written as the oldest version that holds it: 2 adds colour images, 3 a
-# CLOCK_REALTIME stamp beside each frame's capture time (frames.csv's t_realtime_ns).
-FORMAT_VERSION = 3
+# CLOCK_REALTIME stamp beside each frame's capture time (frames.csv's t_realtime_ns), 4 frames
+# taken with every laser on together (laser ALL_LASERS).
+FORMAT_VERSION = 4
+TOGETHER_FORMAT_VERSION = 4
 REALTIME_FORMAT_VERSION = 3
 COLOUR_FORMAT_VERSION = 2
 GREY_FORMAT_VERSION = 1
@@ -44,6 +46,7 @@ def frames_columns(version: int) -> tuple[str, ...]:
 
 STATUSES = ("recording", "complete", "aborted")
 AMBIENT_LASER = -1  # the laser index of a frame taken with every laser off
+ALL_LASERS = -2  # the laser index of a frame taken with all the session's lasers on together
 
 # Only lossless wire formats: a stripe's sub-pixel centre is computed from grey levels that
 # MJPG's block compression would smear. GREY and YUYV are stored as their luma, BGR3 (24-bit
@@ -171,13 +174,31 @@ def check_image(where: object, image: np.ndarray, spec: CameraSpec) -> None:
         )
 
 
-def format_version_of(cameras: Sequence[CameraSpec], *, realtime: bool = False) -> int:
-    """The version a session of these cameras (with CLOCK_REALTIME stamps when ``realtime``)
-    is written as: the oldest that holds it."""
+def format_version_of(
+    cameras: Sequence[CameraSpec], *, realtime: bool = False, lasers_together: bool = False
+) -> int:
+    """The version a session of these cameras (with CLOCK_REALTIME stamps when ``realtime``,
+    with frames of all lasers on together when ``lasers_together``) is written as: the oldest
+    that holds it."""
+    if lasers_together:
+        return TOGETHER_FORMAT_VERSION
     if realtime:
         return REALTIME_FORMAT_VERSION
     colour = any(camera.pixel_format in COLOUR_FORMATS for camera in cameras)
     return COLOUR_FORMAT_VERSION if colour else GREY_FORMAT_VERSION
+
+
+def laser_problem(laser: object, version: int, lasers: Sequence[int]) -> str | None:
+    """What a frame's ``laser`` should have been, in a session of format ``version`` with
+    ``lasers``, when it is none of the values such a frame may carry (-1 for the ambient
+    frame, a laser of the session, and from version 4 on -2 for all of them on together);
+    None when it is one of them."""
+    together = version >= TOGETHER_FORMAT_VERSION
+    allowed = (AMBIENT_LASER, *((ALL_LASERS,) if together else ()), *lasers)
+    if is_int(laser) and laser in allowed:
+        return None
+    on_together = ", -2 (all on together)" if together else ""
+    return f"-1 (all off){on_together} or one of the session's lasers {tuple(lasers)}"
 
 
 def pose_problem(pose: Sequence[float]) -> tuple[str, object] | None:

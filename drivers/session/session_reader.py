@@ -18,7 +18,6 @@ import numpy as np
 import yaml
 
 from stripescan.drivers.session.session_format import (
-    AMBIENT_LASER,
     CALIBRATION_DIR,
     FORMAT_VERSION,
     FRAMES_CSV,
@@ -32,6 +31,7 @@ from stripescan.drivers.session.session_format import (
     check_image,
     format_error,
     frames_columns,
+    laser_problem,
     pose_problem,
     source_problem,
 )
@@ -200,8 +200,9 @@ class SessionReader:
             raise format_error(
                 where, "camera", f"one of {tuple(self._camera)}", repr(record.camera)
             )
-        if record.laser != AMBIENT_LASER and record.laser not in self.lasers:
-            raise format_error(where, "laser", f"-1 or one of {self.lasers}", repr(record.laser))
+        expected = laser_problem(record.laser, self.info["format_version"], self.lasers)
+        if expected is not None:
+            raise format_error(where, "laser", expected, repr(record.laser))
         if record.exposure_us <= 0:
             raise format_error(
                 where, "exposure_us", "a positive number (µs)", repr(record.exposure_us)

@@ -29,7 +29,6 @@ import numpy as np
 import yaml
 
 from stripescan.drivers.session.session_format import (
-    AMBIENT_LASER,
     CALIBRATION_DIR,
     FRAMES_CSV,
     SESSION_YAML,
@@ -42,6 +41,7 @@ from stripescan.drivers.session.session_format import (
     format_error,
     format_version_of,
     frames_columns,
+    laser_problem,
     pose_problem,
     source_problem,
 )
@@ -71,7 +71,9 @@ class SessionWriter:
     the rig's files) already in it. Use as a context manager; leaving the block by an
     exception (KeyboardInterrupt too) closes the session as "aborted", leaving it normally as
     "complete". With ``realtime`` every frame may carry its CLOCK_REALTIME stamp (format 3);
-    without, none does. Not thread-safe: write from one thread.
+    without, none does. With ``lasers_together`` frames may be taken with every laser on
+    together (laser -2, format 4, whose frames may carry the stamp too). Not thread-safe:
+    write from one thread.
     """
 
     def __init__(
@@ -86,9 +88,9 @@ class SessionWriter:
         source: Mapping | None = None,
         calibration: Callable[[Path], object] | None = None,
         realtime: bool = False,
+        lasers_together: bool = False,
     ) -> None:
         self.path = Path(path)
-        self._realtime = realtime
         self._cameras = {camera.id: camera for camera in cameras}
         self._lasers = tuple(lasers)
         _check_setup(self.path, rig_name, cameras, self._lasers)
@@ -98,7 +100,9 @@ class SessionWriter:
                 "and this path exists and is not an empty folder"
             )
         self._info: dict = {
-            "format_version": format_version_of(cameras, realtime=realtime),
+            "format_version": format_version_of(
+                cameras, realtime=realtime, lasers_together=lasers_together
+            ),
             "rig": {"name": rig_name},
             "cameras": [_camera_entry(camera) for camera in cameras],
             "lasers": [int(laser) for laser in self._lasers],
@@ -113,12 +117,19 @@ class SessionWriter:
             self._info["metadata"] = dict(metadata)
         if source is not None:
             self._info["source"] = _source_entry(source)
+        self._set_version(self._info["format_version"])
         self._start_counting(())
         # Fail on unrepresentable metadata before anything is on disk.
         session_text = _dump_yaml(self._info, self.path / SESSION_YAML)
         self.calibration_dir = self.path / CALIBRATION_DIR
         self._create(session_text, calibration)
         self._csv = _open_rows(self.path / FRAMES_CSV)
+
+    def _set_version(self, version: int) -> None:
+        """What a session of format ``version`` holds: the frames.csv columns, the laser
+        values a frame may carry."""
+        self._version = version
+        self._realtime = "t_realtime_ns" in frames_columns(version)
 
     def _create(self, session_text: str, calibration: Callable[[Path], object] | None) -> None:
         """Build the session's first files in a staging folder beside it and rename that into
@@ -173,7 +184,7 @@ class SessionWriter:
         writer.path = reader.path
         writer._cameras = {camera.id: camera for camera in reader.cameras}
         writer._lasers = reader.lasers
-        writer._realtime = "t_realtime_ns" in frames_columns(reader.info["format_version"])
+        writer._set_version(reader.info["format_version"])
         writer._info = dict(reader.info)
         writer._info["status"] = "recording"
         stamp = datetime.datetime.now(datetime.UTC).isoformat(timespec="milliseconds")
@@ -333,8 +344,9 @@ class SessionWriter:
         check_image(where, image, spec)
         if not is_int(sweep) or sweep < 0:
             raise format_error(where, "sweep", "an integer >= 0", repr(sweep))
-        if not is_int(laser) or (laser != AMBIENT_LASER and laser not in self._lasers):
-            raise format_error(where, "laser", f"-1 or one of {self._lasers}", repr(laser))
+        expected = laser_problem(laser, self._version, self._lasers)
+        if expected is not None:
+            raise format_error(where, "laser", expected, repr(laser))
         if (sweep, camera, laser) in self._taken:
             raise format_error(
                 where,

@@ -25,6 +25,12 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
         help="the session folder to create (must not exist or be empty)",
     )
     parser.add_argument("--seed", type=int, help="noise seed (default: the scene's seed)")
+    parser.add_argument(
+        "--lasers-together",
+        action="store_true",
+        help="sweep with every laser on at once (an ambient frame and one lit frame per camera "
+        "and sweep) instead of one laser after another",
+    )
     parser.add_argument("--force", action="store_true", help="replace SESSION if it exists")
     parser.add_argument("--quiet", action="store_true", help="no progress on stderr")
     parser.set_defaults(run=run)
@@ -47,7 +53,9 @@ def run(args: argparse.Namespace) -> int:
         shutil.rmtree(args.out)
 
     progress = ProgressBar("sweeps", quiet=args.quiet)
-    summary = simulate(scene, args.out, seed=args.seed, progress=progress)
+    summary = simulate(
+        scene, args.out, seed=args.seed, progress=progress, together=args.lasers_together
+    )
     per_frame_ms = 1000 * summary.render_seconds / max(summary.frames, 1)
     print(
         f"{args.out}: {summary.sweeps} sweeps, {summary.frames} frames "

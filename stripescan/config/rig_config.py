@@ -5,7 +5,7 @@ Paths inside the file are relative to the file's folder. Layout (times in ms, ex
     format_version: 1
     name: hand-scanner-1            # recorded as the session's rig name
     calibration: calibration/rig.yaml   # copied into every session it records
-    lasers: [0, 1, 2]               # switched in this order in every sweep
+    lasers: [0, 1, 2]               # switched in this order in every sweep (or all together)
     cameras:
     - id: cam0
       backend: v4l2                 # a camera backend: playback | v4l2 | simulated
@@ -17,7 +17,7 @@ Paths inside the file are relative to the file's folder. Layout (times in ms, ex
     board:
       port: /dev/ttyACM0            # a device path or a pyserial URL
       dialect: stripescan           # a board dialect: stripescan | horus
-    sweep: {settle_ms: 30, interval_ms: 0, count: 20}
+    sweep: {settle_ms: 30, interval_ms: 0, count: 20, mode: sequential}   # or mode: together
     poses: {source: fixed, pose: {position_mm: [0, 0, 1000], rotation_deg: [180, 0, 0]}}
     robot:                          # optional: a robot that scan moves before every sweep
       backend: tcp                  # a robot backend: tcp (the JSON-lines protocol)
@@ -42,7 +42,10 @@ followed as the controller appends to it, waiting up to ``wait_s`` for a frame's
 host:port of a robot streaming JSON lines; ``wait_s``, ``clock_samples``) and ``robot`` (the
 poses the ``robot`` reports). A robot's other keys are its backend's options (``tcp``:
 ``tolerance_mm``, ``tolerance_deg``, ``settle_s``, ``timeout_s``, ``wait_s``,
-``clock_samples``); with a robot, the sweep count defaults to the path's length.
+``clock_samples``); with a robot, the sweep count defaults to the path's length. A sweep's
+``mode`` is ``sequential`` (an ambient frame, then one frame per laser: 1 + lasers frames per
+camera) or ``together`` (an ambient frame and one with every laser on: 2 frames per camera;
+the stripes are told apart in the triangulation).
 """
 
 from __future__ import annotations
@@ -76,6 +79,7 @@ _POSE_KEYS = {
     "robot": (),
 }
 
+SWEEP_MODES = ("sequential", "together")
 _TOP_KEYS = (
     "format_version",
     "name",
@@ -206,6 +210,7 @@ class RigConfig:
     interval_s: float
     sweeps: int | None
     robot: RobotConfig | None = None
+    together: bool = False  # the sweep's mode: every laser on at once
 
 
 def load_rig_config(path: str | Path) -> RigConfig:
@@ -227,7 +232,7 @@ def load_rig_config(path: str | Path) -> RigConfig:
     calibrated = [camera.name for camera in calibration.cameras]
     if sorted(ids) != sorted(calibrated):
         top.fail("cameras", f"the cameras of {calibration_path}: {calibrated}", ids)
-    sweep = top.child("sweep", ("settle_ms", "interval_ms", "count"), default={})
+    sweep = top.child("sweep", ("settle_ms", "interval_ms", "count", "mode"), default={})
     count = sweep.integer("count") if sweep.has("count") else None
     if count is not None and count < 1:
         sweep.fail("count", "a whole number of sweeps >= 1", count)
@@ -260,6 +265,7 @@ def load_rig_config(path: str | Path) -> RigConfig:
         interval_s=sweep.number("interval_ms", default=0.0, low=0.0) / 1000.0,
         sweeps=count,
         robot=robot,
+        together=sweep.choice("mode", SWEEP_MODES, default="sequential") == "together",
     )
 
 

@@ -10,15 +10,16 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from stripescan.drivers.session.session_format import AMBIENT_LASER
+from stripescan.drivers.session.session_format import ALL_LASERS, AMBIENT_LASER
 from stripescan.report import pictures
+from stripescan.triangulation.lasers_together import told_apart
 from stripescan.triangulation.rig_stripes import RigStripes
 from stripescan.triangulation.stripes import REJECT_NAMES
 
 if TYPE_CHECKING:
     from stripescan.calibration.rig_calibration import RigCalibration
     from stripescan.config.replay_config import ReplayConfig
-    from stripescan.drivers.session import SessionReader
+    from stripescan.drivers.session import FrameRecord, SessionReader
     from stripescan.modeling.cad import CadModel
     from stripescan.triangulation.voxels import Voxels
     from stripescan.workflows.obstacle_models import Modelling
@@ -86,31 +87,56 @@ def draw_replay_pictures(
 
 def example_stripe(reader: SessionReader, rig: RigCalibration, config: ReplayConfig) -> dict | None:
     """The arguments of :func:`pictures.stripe_figure` for the first camera's first laser frame
-    of the middle sweep, as the triangulation read it (the laser's intensity, its region): the
-    frame, its centres and its rejected lines at their brightest pixel with their reasons; None
-    when no such frame can be read."""
+    of the middle sweep, as the triangulation read it (the laser's intensity, its region; in
+    a frame with every laser on, each laser's lines as they were told apart): the frame, its
+    centres and its rejected lines at their brightest pixel with their reasons; None when no
+    such frame can be read."""
     sweeps = list(reader.sweeps().values())
     if not sweeps:
         return None
     frames = sweeps[len(sweeps) // 2]
     camera = reader.cameras[0].id
     laser = [f for f in frames if f.camera == camera and f.laser != AMBIENT_LASER]
-    ambient = [f for f in frames if f.camera == camera and f.laser == AMBIENT_LASER]
     if not laser:
         return None
     frame = laser[0]
+    settings = config.triangulation
+    stripes = RigStripes(rig, settings.stripes)
     try:
-        image = reader.read_image(frame)
-        background = reader.read_image(ambient[0]) if ambient else None
+        views = [
+            (f.camera, reader.read_image(f), _ambient_of(reader, frames, f.camera))
+            for f in frames
+            if f.laser == frame.laser and (f.camera == camera or f.laser == ALL_LASERS)
+        ]
     except ValueError:
         return None
-    stripes = RigStripes(rig, config.triangulation.stripes)
-    stripe = stripes.extract(image, background, camera, frame.laser)
-    rejected, reasons = stripe.rejected_pixels()
+    image, background = views[0][1], views[0][2]
+    if frame.laser == ALL_LASERS:
+        per_view, _ = told_apart(
+            stripes,
+            views,
+            min_incidence_deg=settings.min_incidence_deg,
+            angle_tolerance_deg=settings.angle_tolerance_deg,
+            range_tolerance_mm=settings.range_tolerance_mm,
+        )
+        shown = per_view[[c for c, *_ in views].index(camera)]
+        lit, read_as = "all lasers", rig.lasers[0].id  # lit together, they share an intensity
+    else:
+        shown = [stripes.extract(image, background, camera, frame.laser)]
+        lit, read_as = f"laser {frame.laser}", frame.laser
+    rejected = [stripe.rejected_pixels() for stripe in shown]
     return {
-        "image_uint8": stripes.intensity(image, frame.laser),
-        "centres_px": stripe.pixels(),
-        "rejected_px": rejected,
-        "rejected_reasons": [REJECT_NAMES[reason] for reason in reasons],
-        "frame": f"{camera}, laser {frame.laser}, sweep {frame.sweep}",
+        "image_uint8": stripes.intensity(image, read_as),
+        "centres_px": np.vstack([stripe.pixels() for stripe in shown]),
+        "rejected_px": np.vstack([pixels for pixels, _ in rejected]),
+        "rejected_reasons": [REJECT_NAMES[r] for _, reasons in rejected for r in reasons],
+        "frame": f"{camera}, {lit}, sweep {frame.sweep}",
     }
+
+
+def _ambient_of(
+    reader: SessionReader, frames: tuple[FrameRecord, ...], camera: str
+) -> np.ndarray | None:
+    """``camera``'s ambient frame among ``frames``, read; None when it has none."""
+    ambient = [f for f in frames if f.camera == camera and f.laser == AMBIENT_LASER]
+    return reader.read_image(ambient[0]) if ambient else None

@@ -16,6 +16,7 @@ import yaml
 from stripescan.calibration.rig_calibration import rig_calibration_writer
 from stripescan.config.scene import Scene
 from stripescan.drivers.session import CameraSpec, SessionWriter
+from stripescan.drivers.session.session_format import ALL_LASERS, AMBIENT_LASER
 from stripescan.simulator.imaging import read_imaging
 from stripescan.simulator.render import Renderer
 from stripescan.simulator.scan_path import scan_path
@@ -56,11 +57,14 @@ def simulate(
     *,
     seed: int | None = None,
     progress: Callable[[int, int], None] | None = None,
+    together: bool = False,
 ) -> SimulationSummary:
     """Render every sweep of the scene's path into a new session folder ``out``.
 
-    A sweep is one flange pose: an ambient frame with all lasers off, then one frame per laser,
-    each grabbed by both cameras. ``seed`` overrides the scene's seed.
+    A sweep is one flange pose: an ambient frame with all lasers off, then one frame per laser
+    or, ``together``, one frame with every laser on (laser -2), each grabbed by both cameras.
+    The truth holds each laser's stripe apart, a together frame's too. ``seed`` overrides the
+    scene's seed.
     """
     seed = scene.seed if seed is None else seed
     rig = read_sim_rig(scene.source, scene.rig)
@@ -83,6 +87,7 @@ def simulate(
         lasers=laser_ids,
         metadata=metadata,
         calibration=rig_calibration_writer(rig.calibration(imaging.laser_intensity())),
+        lasers_together=together,
     ) as writer:
         for sweep, T_world_flange in enumerate(poses):
             position, quaternion = matrix_to_pose(T_world_flange)
@@ -92,22 +97,27 @@ def simulate(
             hits = [renderer.cast_camera(T_world_flange, k) for k in range(len(cameras))]
             render_seconds += time.perf_counter() - started
             ambient = [renderer.radiance(hits[k], k, None) for k in range(len(cameras))]
-            for slot, laser in enumerate([None, *lasers]):
+            steps = [(AMBIENT_LASER, None)]
+            if together:
+                steps.append((ALL_LASERS, lasers))
+            else:
+                steps += [(laser.projector.id, [laser]) for laser in lasers]
+            for slot, (laser_id, lit) in enumerate(steps):
                 for k, spec in enumerate(cameras):
                     started = time.perf_counter()
-                    light = None if laser is None else renderer.radiance(hits[k], k, laser)
+                    light = None if lit is None else renderer.radiance(hits[k], k, lit)
                     image = imaging.expose(ambient[k], light, frame_rng(seed, sweep, k, slot))
                     render_seconds += time.perf_counter() - started
                     record = writer.write_frame(
                         image,
                         sweep=sweep,
                         camera=spec.id,
-                        laser=-1 if laser is None else laser.projector.id,
+                        laser=laser_id,
                         t_ns=sweep * SWEEP_PERIOD_NS + (slot * len(cameras) + k) * FRAME_PERIOD_NS,
                         exposure_us=imaging.exposure_us,
                         pose=pose,
                     )
-                    if laser is not None:
+                    for laser in lit or ():
                         truth = stripe_truth(renderer, T_world_flange, k, laser, hits[k])
                         truths.append((record.seq, k, laser.projector.id, truth))
             if progress is not None:
@@ -115,7 +125,7 @@ def simulate(
         points, voxels, obstacle_voxels = _write_truth(writer.truth_dir, scene, cameras, truths)
     return SimulationSummary(
         len(poses),
-        len(poses) * len(cameras) * (len(laser_ids) + 1),
+        len(poses) * len(cameras) * (2 if together else len(laser_ids) + 1),
         points,
         voxels,
         obstacle_voxels,

@@ -8,6 +8,7 @@ Surfaces are Lambertian. All coordinates are world frame, mm, unless a name says
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -171,13 +172,18 @@ class Renderer:
             0.0,
         )
 
-    def radiance(self, hits: Hits, camera: int, laser: LaserInWorld | None) -> np.ndarray:
-        """Noiseless image (H, W, DN) of one camera's sub-pixel hits in the ambient light, or
-        in ``laser``'s light alone."""
-        if laser is None:
+    def radiance(
+        self, hits: Hits, camera: int, lasers: Sequence[LaserInWorld] | None
+    ) -> np.ndarray:
+        """Noiseless image (H, W, DN) of one camera's sub-pixel hits in the ambient light
+        (``lasers`` None), or in the light of ``lasers`` alone (one, or several lit
+        together)."""
+        if lasers is None:
             light = self.ambient_irradiance(hits)
         else:
-            light = self.laser_irradiance(laser, hits)
+            light = np.zeros(len(hits.t))
+            for laser in lasers:
+                light += self.laser_irradiance(laser, hits)
         cam = self.rig.cameras[camera]
         n2 = self.imaging.supersample**2
         return (hits.albedo * light).reshape(cam.height, cam.width, n2).mean(axis=2)

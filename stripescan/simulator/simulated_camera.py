@@ -31,7 +31,7 @@ from stripescan.drivers.cameras.camera import (
 )
 from stripescan.drivers.robots.pose_stream import PoseStream
 from stripescan.drivers.robots.robot_lines import RobotError, read_pose
-from stripescan.drivers.session.session_format import AMBIENT_LASER
+from stripescan.drivers.session.session_format import ALL_LASERS, AMBIENT_LASER
 from stripescan.simulator.imaging import read_imaging
 from stripescan.simulator.render import Hits, Renderer
 from stripescan.simulator.simulated_rig import read_sim_rig
@@ -121,7 +121,7 @@ class SimulatedCamera(Camera):
         return own
 
     def lighting_changed(self, laser: int, t_ns: int) -> None:
-        """Light the next frames with ``laser`` (-1: none)."""
+        """Light the next frames with ``laser`` (-1: none, -2: every laser of the rig)."""
         self._laser = laser
 
     def grab(self) -> None:
@@ -150,9 +150,10 @@ class SimulatedCamera(Camera):
         light = None
         if laser != AMBIENT_LASER:
             lasers = {s.projector.id: s for s in renderer.lasers_in_world(T_world_flange)}
-            if laser not in lasers:
+            if laser != ALL_LASERS and laser not in lasers:
                 raise CameraError(f"simulated camera {self.id!r}: no laser {laser} in the rig")
-            light = renderer.radiance(hits, self._index, lasers[laser])
+            lit = list(lasers.values()) if laser == ALL_LASERS else [lasers[laser]]
+            light = renderer.radiance(hits, self._index, lit)
         ambient = renderer.radiance(hits, self._index, None)
         rng = np.random.default_rng([self._seed_base, self._index, self._seq])
         image = self._imaging.expose(ambient, light, rng)

@@ -14,33 +14,37 @@ from stripescan.simulator.record import STRIPES_FILE, VOXELS_FILE
 
 @dataclass(frozen=True, eq=False)
 class TrueStripes:
-    """True stripe centres: per centre the frame's seq, the image row, the sub-pixel column
-    (px) and the world point (mm). A row can hold several where the stripe crosses an edge."""
+    """True stripe centres: per centre the frame's seq, the laser, the image row, the
+    sub-pixel column (px) and the world point (mm). A row can hold several of one laser where
+    the stripe crosses an edge, and one per laser in a frame with every laser on."""
 
     seq: np.ndarray
+    laser: np.ndarray
     row: np.ndarray
     col: np.ndarray
     points_mm: np.ndarray
 
-    def single(self) -> dict[tuple[int, int], int]:
-        """(seq, row) → index, for the rows that hold exactly one true centre."""
-        keys = self.seq.astype(np.int64) * 1_000_000 + self.row
+    def single(self) -> dict[tuple[int, int, int], int]:
+        """(seq, laser, row) → index, for the rows that hold exactly one true centre of that
+        laser."""
+        keys = (self.seq.astype(np.int64) * 8 + self.laser) * 1_000_000 + self.row
         _, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
         alone = np.flatnonzero(counts[inverse] == 1)
-        return {(int(self.seq[i]), int(self.row[i])): int(i) for i in alone}
+        return {(int(self.seq[i]), int(self.laser[i]), int(self.row[i])): int(i) for i in alone}
 
 
 def read_true_stripes(truth_dir: str | Path) -> TrueStripes:
     """truth/stripes.csv.gz of a simulated session."""
     with gzip.open(Path(truth_dir) / STRIPES_FILE, "rt", encoding="utf-8") as handle:
         header = handle.readline().strip().split(",")
-        table = np.loadtxt(handle, delimiter=",", usecols=_columns(header, "seq row col x y z"))
-    table = table.reshape(-1, 6)
+        columns = _columns(header, "seq laser row col x y z")
+        table = np.loadtxt(handle, delimiter=",", usecols=columns).reshape(-1, 7)
     return TrueStripes(
         seq=table[:, 0].astype(np.int64),
-        row=table[:, 1].astype(np.int64),
-        col=table[:, 2],
-        points_mm=table[:, 3:6],
+        laser=table[:, 1].astype(np.int64),
+        row=table[:, 2].astype(np.int64),
+        col=table[:, 3],
+        points_mm=table[:, 4:7],
     )
 
 
@@ -58,11 +62,13 @@ def _columns(header: list[str], names: str) -> tuple[int, ...]:
 
 
 def match_to_truth(
-    seq: np.ndarray, row: np.ndarray, truth: TrueStripes
+    seq: np.ndarray, laser: np.ndarray, row: np.ndarray, truth: TrueStripes
 ) -> tuple[np.ndarray, np.ndarray]:
-    """For measured centres given by frame seq and image row: which have a single true centre
-    on their row (bool mask, (N,)), and its index into ``truth`` for those (M,)."""
+    """For measured centres given by frame seq, laser and image row: which have a single true
+    centre of their laser on their row (bool mask, (N,)), and its index into ``truth`` for
+    those (M,)."""
     single = truth.single()
-    index = np.array([single.get((int(s), int(r)), -1) for s, r in zip(seq, row, strict=True)])
+    keys = zip(seq.tolist(), laser.tolist(), row.tolist(), strict=True)
+    index = np.array([single.get(key, -1) for key in keys], dtype=np.int64)
     matched = index >= 0
     return matched, index[matched]

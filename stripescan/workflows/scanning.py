@@ -35,7 +35,11 @@ from stripescan.drivers.pose_sources import ClockOffset, PoseSource
 from stripescan.drivers.robots.robot import Robot
 from stripescan.drivers.robots.robot_lines import RobotError
 from stripescan.drivers.session import CameraSpec, SessionReader, SessionWriter
-from stripescan.drivers.session.session_format import format_error
+from stripescan.drivers.session.session_format import (
+    ALL_LASERS,
+    TOGETHER_FORMAT_VERSION,
+    format_error,
+)
 from stripescan.drivers.sweep import Sweeper
 from stripescan.modeling.cad import CadModel
 from stripescan.report.rerun_log import RERUN_FILE, RerunLog, RerunTarget
@@ -142,14 +146,6 @@ def scan(
             log = stack.enter_context(
                 RerunLog(config.calibration, path=path, connect=rerun.connect)
             )
-        live = None
-        if model is not None:
-            live = LiveModel(out, model.config, cad=model.cad, sweeps=count)
-            # A sweep cut off part way is taken in once the sweeper has completed it.
-            frames = Counter(sweep for sweep, _, _ in writer.recorded)
-            whole = len(cameras) * (len(config.lasers) + 1)
-            for sweep in sorted(s for s, n in frames.items() if n == whole):
-                live.update(sweep)
         sweeper = Sweeper(
             cameras,
             board,
@@ -157,7 +153,16 @@ def scan(
             lasers=config.lasers,
             settle_s=config.settle_s,
             interval_s=config.interval_s,
+            together=config.together,
         )
+        live = None
+        if model is not None:
+            live = LiveModel(out, model.config, cad=model.cad, sweeps=count)
+            # A sweep cut off part way is taken in once the sweeper has completed it.
+            frames = Counter(sweep for sweep, _, _ in writer.recorded)
+            whole = len(cameras) * len(sweeper.steps)
+            for sweep in sorted(s for s, n in frames.items() if n == whole):
+                live.update(sweep)
         written = sweeper.record(
             writer,
             count,
@@ -256,6 +261,21 @@ def _resumable(config: RigConfig, out: Path) -> dict[str, int]:
         raise format_error(where, "cameras", f"{[c.id for c in config.cameras]}", repr(found))
     if session.lasers != config.lasers:
         raise format_error(where, "lasers", repr(list(config.lasers)), repr(list(session.lasers)))
+    version = session.info["format_version"]
+    if config.together and version < TOGETHER_FORMAT_VERSION:
+        raise format_error(
+            where,
+            "format_version",
+            f">= {TOGETHER_FORMAT_VERSION}, as the rig's sweep mode (together) records",
+            f"{version}, a session recorded sequentially",
+        )
+    if not config.together and any(frame.laser == ALL_LASERS for frame in session.frames):
+        raise format_error(
+            where,
+            "laser",
+            "one laser per frame, as the rig's sweep mode (sequential) records",
+            f"{ALL_LASERS}, a session recorded with the lasers together",
+        )
     counts = dict.fromkeys((c.id for c in session.cameras), 0)
     for frame in session.frames:
         counts[frame.camera] += 1
@@ -282,6 +302,7 @@ def _new_session(config: RigConfig, out: Path, specs: list[CameraSpec]) -> Sessi
     return SessionWriter(
         out,
         realtime=True,
+        lasers_together=config.together,
         rig_name=config.name,
         cameras=specs,
         lasers=config.lasers,

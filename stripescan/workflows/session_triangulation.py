@@ -12,25 +12,32 @@ from __future__ import annotations
 import time
 from collections import Counter
 from collections.abc import Callable, Collection, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from stripescan.calibration.planes import Plane, points_on_plane
-from stripescan.calibration.rig_calibration import RIG_YAML, RigCalibration, load_rig_calibration
+from stripescan.calibration.rig_calibration import (
+    RIG_YAML,
+    LaserPlane,
+    RigCalibration,
+    load_rig_calibration,
+)
 from stripescan.config.replay_config import TriangulationSettings
 from stripescan.drivers.session import FrameRecord, SessionReader
 from stripescan.drivers.session.session_format import (
+    ALL_LASERS,
     AMBIENT_LASER,
     SessionFormatError,
     format_error,
 )
 from stripescan.triangulation.consistency import CONTRADICTED, cross_check
 from stripescan.triangulation.free_space import FREE_SPACE_PLY, FreeSpace, write_free_space_ply
+from stripescan.triangulation.lasers_together import told_apart
 from stripescan.triangulation.ply import write_points_ply, write_voxels_ply
 from stripescan.triangulation.rig_stripes import RigStripes
-from stripescan.triangulation.stripes import REJECT_NAMES
+from stripescan.triangulation.stripes import REJECT_NAMES, Stripe
 from stripescan.triangulation.voxels import VoxelGrid, Voxels
 from stripescan.utils.transforms import transform_points
 
@@ -80,7 +87,9 @@ class Triangulation:
     """The stage's result: the kept points, the voxel grid they fill, the counts of lines and
     points dropped, by cause, the lines measured from a clipped core (``clipped``), and the
     frames skipped (``gaps``: unreadable images, and laser frames whose ambient frame is
-    unreadable), which the rest of the session goes on without."""
+    unreadable), which the rest of the session goes on without. ``labelled`` counts the lines
+    of frames with every laser on by the cue that gave each its laser (agreement, region,
+    order, continuity) or that left it (ambiguous, no plane)."""
 
     points: StripePoints
     grid: VoxelGrid
@@ -91,6 +100,7 @@ class Triangulation:
     seconds: float
     gaps: tuple[FrameGap, ...] = ()
     clipped: int = 0
+    labelled: dict[str, int] = field(default_factory=dict)
 
     def free_space(self) -> FreeSpace:
         """The voxels of the grid's lattice that the rays from each point's camera to the
@@ -101,6 +111,21 @@ class Triangulation:
         return FreeSpace.carve(
             points.origin_mm[inside], points.points_mm[inside], self.grid.lattice
         )
+
+
+@dataclass
+class _Counts:
+    """What the stage counts as it goes: points and lines dropped by cause, the cross-check's
+    verdicts, and how the lines of frames with every laser on were told apart."""
+
+    rejected: Counter[str] = field(default_factory=Counter)
+    verdicts: Counter[int] = field(default_factory=Counter)
+    labelled: Counter[str] = field(default_factory=Counter)
+
+
+# One camera's points of one laser in one frame: (camera index, frame, sensor-frame points
+# (N, 3) mm, scan lines (N,), centres along them (N,) px).
+_Entry = tuple[int, FrameRecord, np.ndarray, np.ndarray, np.ndarray]
 
 
 def session_calibration(reader: SessionReader) -> RigCalibration:
@@ -144,8 +169,7 @@ def triangulate_session(
     rig = session_calibration(reader) if rig is None else rig
     grid = VoxelGrid(settings.lattice, settings.bounds_mm)
     stripes = RigStripes(rig, settings.stripes)
-    rejected: Counter[str] = Counter()
-    verdicts: Counter[int] = Counter()
+    counts = _Counts()
     clipped = 0
     kept: list[StripePoints] = []
     gaps: list[FrameGap] = []
@@ -159,14 +183,14 @@ def triangulate_session(
     frames = 0
     for done, frames_of_sweep in enumerate(chosen.values(), start=1):
         parts, clipped_lines = _sweep_points(
-            reader, stripes, frames_of_sweep, settings, rejected, verdicts, gaps
+            reader, stripes, frames_of_sweep, settings, counts, gaps
         )
         clipped += clipped_lines
         frames += len(frames_of_sweep)
         if parts:
             points = StripePoints.concatenate(parts)
             inside = grid.add(points.points_mm)
-            rejected["outside the voxel bounds"] += len(points) - inside
+            counts.rejected["outside the voxel bounds"] += len(points) - inside
             kept.append(points)
         if progress is not None:
             progress(done, len(chosen))
@@ -174,12 +198,13 @@ def triangulate_session(
         points=StripePoints.concatenate(kept),
         grid=grid,
         frames=frames,
-        rejected=dict(rejected),
-        confirmed=verdicts[0],
-        seen_once=verdicts[1],
+        rejected=dict(counts.rejected),
+        confirmed=counts.verdicts[0],
+        seen_once=counts.verdicts[1],
         seconds=time.perf_counter() - started,
         gaps=tuple(gaps),
         clipped=clipped,
+        labelled=dict(counts.labelled),
     )
 
 
@@ -195,9 +220,11 @@ def merge_triangulations(parts: Sequence[Triangulation]) -> Triangulation:
     grid = VoxelGrid(first.lattice, first.bounds_mm)
     # Counter.update, unlike +, keeps a cause counted zero times, as a single run reports it.
     rejected: Counter[str] = Counter()
+    labelled: Counter[str] = Counter()
     for part in parts:
         grid.merge(part.grid)
         rejected.update(part.rejected)
+        labelled.update(part.labelled)
     return Triangulation(
         points=StripePoints.concatenate([part.points for part in parts]),
         grid=grid,
@@ -208,6 +235,7 @@ def merge_triangulations(parts: Sequence[Triangulation]) -> Triangulation:
         seconds=sum(part.seconds for part in parts),
         gaps=tuple(gap for part in parts for gap in part.gaps),
         clipped=sum(part.clipped for part in parts),
+        labelled=dict(labelled),
     )
 
 
@@ -216,19 +244,21 @@ def _sweep_points(
     stripes: RigStripes,
     frames: tuple[FrameRecord, ...],
     settings: TriangulationSettings,
-    rejected: Counter[str],
-    verdicts: Counter[int],
+    counts: _Counts,
     gaps: list[FrameGap],
 ) -> tuple[list[StripePoints], int]:
     """The world points of one sweep, cross-checked between cameras laser by laser, and how
     many of its lines were measured from a clipped core; frames that cannot be used are added
-    to ``gaps``."""
+    to ``gaps``. A frame with every laser on has its lines told apart first
+    (``triangulation.lasers_together``)."""
     # Each camera's ambient frame serves all of its laser frames: decode it once.
     ambient = {f.camera: _read_image(reader, f, gaps) for f in frames if f.laser == AMBIENT_LASER}
     rig = stripes.rig
     clipped = 0
     planes = {plane.id: plane for plane in rig.lasers}
-    in_sensor: dict[int, list[tuple[int, FrameRecord, np.ndarray, np.ndarray, np.ndarray]]] = {}
+    # Per (frame's laser value, laser id): (camera, frame, sensor points, lines, centres).
+    in_sensor: dict[tuple[int, int], list[_Entry]] = {}
+    together: list[tuple[FrameRecord, np.ndarray, np.ndarray | None]] = []
     for frame in frames:
         if frame.laser == AMBIENT_LASER:
             continue
@@ -239,23 +269,33 @@ def _sweep_points(
         image = _read_image(reader, frame, gaps)
         if image is None:
             continue
-        k = rig.camera(frame.camera)
-        stripe = stripes.extract(image, ambient.get(frame.camera), frame.camera, frame.laser)
-        rejected.update(Counter(REJECT_NAMES[r] for r in stripe.reason[~stripe.valid]))
-        clipped += int(np.count_nonzero(stripe.clipped & stripe.valid))
-        plane = Plane.of(planes[frame.laser], rig.T_sensor_cam[k])
-        points_cam = points_on_plane(
-            stripe.pixels(), rig.cameras[k], plane, settings.min_incidence_deg
+        background = ambient.get(frame.camera)
+        if frame.laser == ALL_LASERS:
+            together.append((frame, image, background))
+            continue
+        stripe = stripes.extract(image, background, frame.camera, frame.laser)
+        entry, clipped_lines = _entry(stripes, frame, planes[frame.laser], stripe, settings, counts)
+        clipped += clipped_lines
+        in_sensor.setdefault((frame.laser, frame.laser), []).append(entry)
+    if together:
+        per_view, decided = told_apart(
+            stripes,
+            [(frame.camera, image, background) for frame, image, background in together],
+            min_incidence_deg=settings.min_incidence_deg,
+            angle_tolerance_deg=settings.angle_tolerance_deg,
+            range_tolerance_mm=settings.range_tolerance_mm,
         )
-        usable = np.isfinite(points_cam[:, 0])
-        rejected["ray grazing the laser plane"] += int(np.count_nonzero(~usable))
-        points_sensor = transform_points(rig.T_sensor_cam[k], points_cam[usable])
-        centres = stripe.centre[stripe.valid][usable]
-        entry = (k, frame, points_sensor, stripe.lines()[usable], centres)
-        in_sensor.setdefault(frame.laser, []).append(entry)
+        counts.labelled.update(decided)
+        counts.rejected["ambiguous between lasers"] += decided["ambiguous"]
+        counts.rejected["ray meets no laser plane"] += decided["no plane"]
+        for (frame, *_), lasers_stripes in zip(together, per_view, strict=True):
+            for laser, stripe in zip(rig.lasers, lasers_stripes, strict=True):
+                entry, clipped_lines = _entry(stripes, frame, laser, stripe, settings, counts)
+                clipped += clipped_lines
+                in_sensor.setdefault((ALL_LASERS, laser.id), []).append(entry)
 
     parts = []
-    for laser, seen in in_sensor.items():
+    for (_, laser), seen in in_sensor.items():
         keep = [np.ones(len(points), dtype=bool) for _, _, points, _, _ in seen]
         if settings.cross_check and len(seen) == 2:
             results = cross_check(
@@ -267,8 +307,10 @@ def _sweep_points(
             )
             for index, verdict in enumerate(results):
                 keep[index] = verdict != CONTRADICTED
-                verdicts.update(Counter(verdict.tolist()))
-                rejected["contradicted by the other camera"] += int(np.count_nonzero(~keep[index]))
+                counts.verdicts.update(Counter(verdict.tolist()))
+                counts.rejected["contradicted by the other camera"] += int(
+                    np.count_nonzero(~keep[index])
+                )
         for (k, frame, points, lines, centres), mask in zip(seen, keep, strict=True):
             T_world_sensor = frame.T_world_flange @ rig.T_flange_sensor
             camera_centre = (T_world_sensor @ rig.T_sensor_cam[k])[:3, 3]
@@ -286,6 +328,29 @@ def _sweep_points(
                 )
             )
     return parts, clipped
+
+
+def _entry(
+    stripes: RigStripes,
+    frame: FrameRecord,
+    laser: LaserPlane,
+    stripe: Stripe,
+    settings: TriangulationSettings,
+    counts: _Counts,
+) -> tuple[_Entry, int]:
+    """The sensor-frame points of ``laser``'s ``stripe`` in ``frame``, with its lines
+    rejected counted; and how many of its lines were measured from a clipped core."""
+    rig = stripes.rig
+    k = rig.camera(frame.camera)
+    counts.rejected.update(Counter(REJECT_NAMES[r] for r in stripe.reason[~stripe.valid]))
+    plane = Plane.of(laser, rig.T_sensor_cam[k])
+    points_cam = points_on_plane(stripe.pixels(), rig.cameras[k], plane, settings.min_incidence_deg)
+    usable = np.isfinite(points_cam[:, 0])
+    counts.rejected["ray grazing the laser plane"] += int(np.count_nonzero(~usable))
+    points_sensor = transform_points(rig.T_sensor_cam[k], points_cam[usable])
+    centres = stripe.centre[stripe.valid][usable]
+    entry = (k, frame, points_sensor, stripe.lines()[usable], centres)
+    return entry, int(np.count_nonzero(stripe.clipped & stripe.valid))
 
 
 def _read_image(

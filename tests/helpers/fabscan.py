@@ -7,6 +7,8 @@ each laser's points lie to the other laser's cloud."""
 from __future__ import annotations
 
 import json
+import shutil
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -18,6 +20,8 @@ from stripescan.calibration.camera_model import CameraModel
 from stripescan.calibration.laser_planes import PlaneView
 from stripescan.calibration.rig_calibration import LaserPlane
 from stripescan.calibration.targets import Board, board_pose, detect
+from stripescan.drivers.session import SessionReader, SessionWriter
+from stripescan.drivers.session.session_format import ALL_LASERS, CALIBRATION_DIR
 from tests.conftest import SHARED_DATA
 from tests.helpers.calibration_views import stripe_pixels
 
@@ -183,3 +187,32 @@ def reference_scan_points() -> tuple[np.ndarray, np.ndarray]:
             points.append(turn.apply(on_table))
         clouds.append(np.concatenate(points))
     return clouds[0], clouds[1]
+
+
+def lasers_lit_together(session: Path, out: Path) -> Path:
+    """The imported FabScanPi ``session`` as if both lasers had been lit at once: per turntable
+    position one frame (laser -2), each pixel the brighter of the two lasers' frames. They were
+    taken in the dark, so that is the light both stripes give together, up to its clipping."""
+    reader = SessionReader(session)
+    with SessionWriter(
+        out,
+        rig_name=reader.rig_name,
+        cameras=reader.cameras,
+        lasers=reader.lasers,
+        lasers_together=True,
+        calibration=lambda folder: shutil.copytree(
+            session / CALIBRATION_DIR, folder, dirs_exist_ok=True
+        ),
+    ) as writer:
+        for sweep, frames in reader.sweeps().items():
+            first = frames[0]
+            writer.write_frame(
+                np.maximum.reduce([reader.read_image(frame) for frame in frames]),
+                sweep=sweep,
+                camera=first.camera,
+                laser=ALL_LASERS,
+                t_ns=first.t_ns,
+                exposure_us=first.exposure_us,
+                pose=first.pose,
+            )
+    return out
