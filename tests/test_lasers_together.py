@@ -18,6 +18,7 @@ from stripescan.triangulation.lasers_together import (
     find_lines,
     label_lines,
     laser_order,
+    told_apart,
 )
 from stripescan.triangulation.rig_stripes import RigStripes
 from stripescan.triangulation.stripes import StripeSettings
@@ -98,3 +99,23 @@ def test_lasers_of_different_colours_cannot_share_one_frame():
     image = np.zeros((480, 640), np.uint8)
     with pytest.raises(ValueError, match="lasers lit together must share one intensity"):
         find_lines(RigStripes(rig, StripeSettings()), image, None, "cam0", 5.0)
+
+
+def test_a_frame_lit_by_some_of_the_rigs_lasers_is_read_for_those_alone():
+    stripes = RigStripes(RIG, StripeSettings())
+    some = stripes.only([2, 0])
+    assert [laser.id for laser in some.rig.lasers] == [0, 2] and stripes.only((0, 2)) is some
+    assert laser_order(some.rig, 0).tolist() == [0, 1]
+
+
+def test_frames_with_nothing_lit_give_no_lines():
+    dark = np.zeros((480, 640), np.uint8)
+    per_view, decided = told_apart(
+        RigStripes(RIG, StripeSettings()),
+        [("cam0", dark, dark), ("cam1", dark, None)],
+        min_incidence_deg=5.0,
+        angle_tolerance_deg=1.0,
+        range_tolerance_mm=5.0,
+    )
+    assert [[stripe.valid.sum() for stripe in view] for view in per_view] == [[0] * 3] * 2
+    assert sum(decided.values()) == 0

@@ -24,6 +24,7 @@ from stripescan.drivers.session import SessionReader
 from stripescan.simulator.truth_files import read_true_stripes
 from stripescan.triangulation.ply import read_ply_fields
 from stripescan.workflows.obstacle_models import load_cad
+from stripescan.workflows.replay import replay
 from stripescan.workflows.scanning import ModelSettings, scan
 from stripescan.workflows.session_triangulation import triangulate_session
 from tests.conftest import ROOT, SESSIONS
@@ -197,6 +198,18 @@ def test_with_the_lasers_together_a_sweep_is_two_frames_whose_lines_find_their_l
             # (0-26 per laser and sweep) are off it one by one too, and none lies on another's.
             assert np.median(own) < 0.5
             assert np.count_nonzero((own > 2.0) & (other < 1.0)) <= 0.005 * len(own)
+
+
+def test_a_session_with_the_lasers_together_replays_into_its_report_and_pictures(
+    together_session, tmp_path
+):
+    out = tmp_path / "replay"
+    result = replay(together_session[0], out, MODEL_CONFIG, cad_scene=SCENE)
+    assert not result.problems
+    given = result.report["stages"]["triangulation"]["lines_given_a_laser_by"]
+    assert given["agreement"] > 0 and sum(given.values()) > 7000
+    assert (out / "stripe.png").stat().st_size > 10_000
+    assert result.report["models"][0]["n_clusters"] >= 2
 
 
 def test_the_scan_grows_its_model_into_the_session(live_session, capsys):

@@ -360,9 +360,9 @@ def _reopen_claimed_twice(line: np.ndarray, label: np.ndarray, doubtful: np.ndar
     """Where a laser is given to more than one line of a scan line, take it back from those
     of them that are ``doubtful`` (in place, on ``label``)."""
     given = np.flatnonzero(label != UNLABELLED)
-    keys = line[given] * (label.max() + 2) + label[given]
-    _, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
-    twice = given[counts[inverse] > 1]
+    pairs = np.column_stack((line[given], label[given]))
+    _, inverse, counts = np.unique(pairs, axis=0, return_inverse=True, return_counts=True)
+    twice = given[counts[inverse.ravel()] > 1]
     label[twice[doubtful[twice]]] = UNLABELLED
 
 

@@ -3,6 +3,9 @@ intensity and, in its camera, the laser's image region (``calibration.laser_imag
 
 from __future__ import annotations
 
+from collections.abc import Collection
+from dataclasses import replace
+
 import numpy as np
 
 from stripescan.calibration.rig_calibration import RigCalibration
@@ -17,6 +20,16 @@ class RigStripes:
         self.rig, self.settings = rig, settings
         self._lasers = {laser.id: laser for laser in rig.lasers}
         self._masks: dict[tuple[str, int, tuple[int, int]], np.ndarray] = {}
+        self._only: dict[tuple[int, ...], RigStripes] = {}
+
+    def only(self, lasers: Collection[int]) -> RigStripes:
+        """The extraction for the rig with just ``lasers`` (ids of its lasers): what a frame
+        lit by those lasers together may hold. Made once per set of lasers."""
+        key = tuple(sorted(lasers))
+        if key not in self._only:
+            kept = tuple(laser for laser in self.rig.lasers if laser.id in key)
+            self._only[key] = RigStripes(replace(self.rig, lasers=kept), self.settings)
+        return self._only[key]
 
     def region(self, camera: str, laser: int, shape: tuple[int, int]) -> np.ndarray | None:
         """(H, W) bool: where ``laser``'s stripe may be in ``camera``'s image of ``shape``, or

@@ -113,14 +113,14 @@ def example_stripe(reader: SessionReader, rig: RigCalibration, config: ReplayCon
     image, background = views[0][1], views[0][2]
     if frame.laser == ALL_LASERS:
         per_view, _ = told_apart(
-            stripes,
+            stripes.only(reader.lasers),
             views,
             min_incidence_deg=settings.min_incidence_deg,
             angle_tolerance_deg=settings.angle_tolerance_deg,
             range_tolerance_mm=settings.range_tolerance_mm,
         )
         shown = per_view[[c for c, *_ in views].index(camera)]
-        lit, read_as = "all lasers", rig.lasers[0].id  # lit together, they share an intensity
+        lit, read_as = "all lasers", reader.lasers[0]  # lit together, they share an intensity
     else:
         shown = [stripes.extract(image, background, camera, frame.laser)]
         lit, read_as = f"laser {frame.laser}", frame.laser

@@ -106,6 +106,8 @@ def replay_report(
                 "seen_by_one_camera": triangulation.seen_once,
                 "clipped_lines": triangulation.clipped,
                 "rejected": dict(sorted(triangulation.rejected.items())),
+                # Frames with every laser on: how many lines each cue gave a laser or left.
+                "lines_given_a_laser_by": dict(sorted(triangulation.labelled.items())),
                 "skipped_frames": [
                     {"seq": gap.seq, "file": gap.file, "reason": gap.reason}
                     for gap in triangulation.gaps

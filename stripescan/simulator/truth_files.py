@@ -27,9 +27,9 @@ class TrueStripes:
     def single(self) -> dict[tuple[int, int, int], int]:
         """(seq, laser, row) → index, for the rows that hold exactly one true centre of that
         laser."""
-        keys = (self.seq.astype(np.int64) * 8 + self.laser) * 1_000_000 + self.row
-        _, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
-        alone = np.flatnonzero(counts[inverse] == 1)
+        keys = np.column_stack((self.seq, self.laser, self.row))
+        _, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
+        alone = np.flatnonzero(counts[inverse.ravel()] == 1)
         return {(int(self.seq[i]), int(self.laser[i]), int(self.row[i])): int(i) for i in alone}
 
 

@@ -278,8 +278,9 @@ def _sweep_points(
         clipped += clipped_lines
         in_sensor.setdefault((frame.laser, frame.laser), []).append(entry)
     if together:
+        lit = stripes.only(reader.lasers)
         per_view, decided = told_apart(
-            stripes,
+            lit,
             [(frame.camera, image, background) for frame, image, background in together],
             min_incidence_deg=settings.min_incidence_deg,
             angle_tolerance_deg=settings.angle_tolerance_deg,
@@ -289,7 +290,7 @@ def _sweep_points(
         counts.rejected["ambiguous between lasers"] += decided["ambiguous"]
         counts.rejected["ray meets no laser plane"] += decided["no plane"]
         for (frame, *_), lasers_stripes in zip(together, per_view, strict=True):
-            for laser, stripe in zip(rig.lasers, lasers_stripes, strict=True):
+            for laser, stripe in zip(lit.rig.lasers, lasers_stripes, strict=True):
                 entry, clipped_lines = _entry(stripes, frame, laser, stripe, settings, counts)
                 clipped += clipped_lines
                 in_sensor.setdefault((ALL_LASERS, laser.id), []).append(entry)
