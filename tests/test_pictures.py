@@ -4,6 +4,7 @@ made even of an empty scan."""
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -39,7 +40,7 @@ def no_worker(monkeypatch: pytest.MonkeyPatch) -> None:
     def refuse(*args: object, **kwargs: object) -> None:
         raise AssertionError("no worker process should have been started")
 
-    monkeypatch.setattr(subprocess, "run", refuse)
+    monkeypatch.setattr(subprocess, "Popen", refuse)
 
 
 def _block(low: tuple[int, int, int], high: tuple[int, int, int]) -> np.ndarray:
@@ -259,7 +260,8 @@ def _run_worker_on(scene: dict[str, np.ndarray], folder: Path) -> np.ndarray:
     """The worker's picture of ``scene``, skipping the test where Open3D cannot render."""
     np.savez(folder / "scene.npz", **scene)
     done = subprocess.run(
-        [sys.executable, "-m", "stripescan.report.render_worker", "scene.npz", "image.npy"],
+        [sys.executable, "-m", "stripescan.report.render_worker"],
+        input=json.dumps({"scene": "scene.npz", "image": "image.npy"}) + "\n",
         cwd=folder,
         capture_output=True,
         text=True,
@@ -268,7 +270,7 @@ def _run_worker_on(scene: dict[str, np.ndarray], folder: Path) -> np.ndarray:
     )
     if done.returncode < 0 or "could open no hidden window" in done.stderr:
         pytest.skip(f"Open3D cannot render on this machine: {done.stderr[-300:]}")
-    assert done.returncode == 0, done.stderr
+    assert done.returncode == 0 and done.stdout == "ok\n", done.stderr
     return np.load(folder / "image.npy")
 
 
@@ -352,16 +354,16 @@ def test_a_failing_worker_falls_back_to_matplotlib(
     assert _pixels_of_hue(rgb, pictures.cluster_colour(1)) > DRAWN
 
 
-def _count_worker_runs(monkeypatch: pytest.MonkeyPatch) -> list[tuple[object, ...]]:
-    """A list that gets the arguments of every subprocess.run from now on (the workers)."""
-    runs: list[tuple[object, ...]] = []
-    real_run = subprocess.run
+def _count_worker_runs(monkeypatch: pytest.MonkeyPatch) -> list[subprocess.Popen]:
+    """A list that gets every process started from now on (the workers)."""
+    runs: list[subprocess.Popen] = []
 
-    def counted(*args: object, **kwargs: object) -> subprocess.CompletedProcess[str]:
-        runs.append(args)
-        return real_run(*args, **kwargs)  # type: ignore[call-overload]
+    class Counted(subprocess.Popen):
+        def __init__(self, *args: object, **kwargs: object) -> None:
+            super().__init__(*args, **kwargs)  # type: ignore[arg-type]
+            runs.append(self)
 
-    monkeypatch.setattr(subprocess, "run", counted)
+    monkeypatch.setattr(subprocess, "Popen", Counted)
     return runs
 
 
@@ -398,6 +400,41 @@ def test_after_one_failure_auto_stops_trying_open3d(
     with pytest.raises(renderers.RenderError):
         pictures.obstacles_figure(tmp_path / "again.png", OBSTACLES, renderer="open3d")
     assert len(runs) == 2
+
+
+def test_a_reports_pictures_share_one_worker_started_at_once_and_stopped_after(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    runs = _count_worker_runs(monkeypatch)
+    nodes, edges, triangles, cluster = _model()
+    with renderers.one_worker("auto"):
+        assert len(runs) == 1  # started before the first picture is asked for
+        used = {
+            pictures.obstacles_figure(tmp_path / "o.png", OBSTACLES),
+            pictures.model_figure(tmp_path / "m.png", nodes, edges, triangles, cluster),
+            pictures.voxels_figure(tmp_path / "v.png", FLOOR, _centres(BLOCKS[0])),
+        }
+    if renderers.open3d_unavailable_reason() is not None:
+        pytest.skip(f"Open3D cannot render here: {renderers.open3d_unavailable_reason()}")
+    assert used == {"open3d"} and len(runs) == 1
+    assert runs[0].poll() == 0  # ended at the end of its input, not killed
+    with renderers.one_worker("matplotlib"):
+        assert len(runs) == 1  # no worker for pictures that will not try Open3D
+    for name in ("o", "m", "v"):
+        _read(tmp_path / f"{name}.png")
+
+
+def test_a_worker_that_fails_inside_the_block_is_not_asked_again(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setenv(render_worker.FAULT_ENV, "abort")
+    runs = _count_worker_runs(monkeypatch)
+    with renderers.one_worker("auto"):
+        assert pictures.obstacles_figure(tmp_path / "o.png", OBSTACLES) == "matplotlib"
+        assert pictures.obstacles_figure(tmp_path / "p.png", OBSTACLES) == "matplotlib"
+        with pytest.raises(renderers.RenderError, match="SIGABRT"):
+            pictures.obstacles_figure(tmp_path / "q.png", OBSTACLES, renderer="open3d")
+    assert len(runs) == 2 and all(run.poll() is not None for run in runs)
 
 
 def test_a_failure_leaves_nothing_under_the_final_name(
@@ -465,5 +502,5 @@ def test_an_empty_scan_still_makes_every_picture(tmp_path: Path, no_worker: None
 
 
 def test_the_worker_refuses_a_wrong_command_line(capsys: pytest.CaptureFixture[str]) -> None:
-    assert render_worker.main([]) == 2
+    assert render_worker.main(["scene.npz", "image.npy"]) == 2
     assert "usage" in capsys.readouterr().err

@@ -120,9 +120,11 @@ def test_a_corrupt_and_a_missing_image_are_skipped_and_reported(short_session, t
     corrupt, missing = frames[3], frames[10]
     (session / corrupt.file).write_bytes(b"not a png at all")
     (session / missing.file).unlink()
-    status = _cli(session, tmp_path / "out", "--config", str(_no_pictures(tmp_path)))
+    status = _cli(session, tmp_path / "out", "--no-pictures")
     assert status == 3
     report = yaml.safe_load((tmp_path / "out" / "report.yaml").read_text())
+    assert report["pictures"] == {} and not list((tmp_path / "out").glob("*.png"))
+    assert not (tmp_path / "out" / "report.html").exists()
     skipped = {gap["seq"] for gap in report["stages"]["triangulation"]["skipped_frames"]}
     assert {corrupt.seq, missing.seq} <= skipped
     assert report["stages"]["triangulation"]["points"] > 0
@@ -134,15 +136,9 @@ def test_a_torn_frames_csv_is_replayed_with_a_problem(short_session, tmp_path):
     session = _copy(short_session, tmp_path)
     csv = session / "frames.csv"
     csv.write_bytes(csv.read_bytes()[:-25])  # the last row cut short, no line end
-    assert _cli(session, tmp_path / "out", "--config", str(_no_pictures(tmp_path))) == 3
+    assert _cli(session, tmp_path / "out", "--no-pictures") == 3
     report = yaml.safe_load((tmp_path / "out" / "report.yaml").read_text())
     assert any("torn last row" in problem for problem in report["problems"])
-
-
-def _no_pictures(tmp_path):
-    path = tmp_path / "replay.yaml"
-    path.write_text("pictures: {renderer: none}\n")
-    return path
 
 
 def _refused(session, tmp_path, capsys, expected):

@@ -79,12 +79,15 @@ def node_counts(text: str) -> tuple[int, ...]:
 
 
 def replay_config(args: argparse.Namespace) -> ReplayConfig:
-    """The replay configuration of ``--config``, with ``--nodes`` over its node counts."""
+    """The replay configuration of ``--config``, with ``--nodes`` over its node counts and
+    ``--no-pictures`` over its renderer."""
     from stripescan.config.replay_config import ReplayConfig, load_replay_config
 
     config = ReplayConfig() if args.config is None else load_replay_config(args.config)
     if args.nodes is not None:
         config = replace(config, model=replace(config.model, nodes=args.nodes))
+    if getattr(args, "no_pictures", False):
+        config = replace(config, pictures=replace(config.pictures, renderer="none"))
     return config
 
 

@@ -39,6 +39,11 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--print-config", action="store_true", help="print every parameter's default and exit"
     )
+    parser.add_argument(
+        "--no-pictures",
+        action="store_true",
+        help="draw no pictures and no report.html (the configuration's pictures.renderer: none)",
+    )
     add_modelling_arguments(parser)
     add_rerun_arguments(parser, "DIR/replay.rrd (one session)")
     parser.add_argument(

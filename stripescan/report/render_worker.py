@@ -1,12 +1,14 @@
-"""Render one scene of :mod:`stripescan.report.pictures` with Open3D, in a process of its own:
-``python -m stripescan.report.render_worker SCENE.npz IMAGE.npy``.
+"""Render the scenes of :mod:`stripescan.report.pictures` with Open3D, in a process of its own
+that serves one picture after another: ``python -m stripescan.report.render_worker``, each
+request a line of JSON on stdin (``{"scene": SCENE.npz, "image": IMAGE.npy}``), each answered
+``ok`` on a line of stdout once the image is written.
 
 The scene arrives as an ``np.savez`` file of plain arrays (never pickles) holding
 already-shaded geometry in the world frame (mm), drawn unlit so the colours come out exactly as
 given, and an orthographic view; the picture goes back as an ``np.save`` (H, W, 3) uint8 RGB
-array. Exit status 0 means the image was written; anything else (including death by a signal)
-means it was not, and the parent, which kills a worker that takes too long, draws the picture
-with matplotlib instead.
+array. A worker that ends before it answers (an error, death by a signal) wrote no image, and
+the parent, which kills a worker that takes too long, draws the picture with matplotlib
+instead.
 
 It draws with Open3D's legacy visualizer in a hidden window, which with no display renders
 through an EGL offscreen context: on a machine with no GPU that is Mesa's llvmpipe, and the
@@ -27,6 +29,7 @@ drive the parent's fallback without a broken machine.
 
 from __future__ import annotations
 
+import json
 import os
 import sys
 import time
@@ -155,25 +158,27 @@ def render(scene: Mapping[str, np.ndarray]) -> np.ndarray:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Render the scene file ``argv[0]`` into the image file ``argv[1]``; 0 on success."""
+    """Serve pictures: per line on stdin, a JSON object naming a ``scene`` file and the
+    ``image`` file to write, render it and answer ``ok`` on a line of stdout; 0 at the end of
+    the input. Open3D is imported once, for the first picture."""
     args = sys.argv[1:] if argv is None else list(argv)
-    fault = os.environ.get(FAULT_ENV, "")
-    if fault == "exit":
-        print(f"render_worker: failing on purpose ({FAULT_ENV}=exit)", file=sys.stderr)
-        return 1
-    if fault == "abort":
-        os.abort()
-    if fault == "hang":
-        time.sleep(3600.0)
-    if len(args) != 2:
-        print(
-            "usage: python -m stripescan.report.render_worker SCENE.npz IMAGE.npy", file=sys.stderr
-        )
+    if args:
+        print("usage: python -m stripescan.report.render_worker < REQUESTS", file=sys.stderr)
         return 2
-    scene_path, image_path = args
-    with np.load(scene_path, allow_pickle=False) as data:
-        scene = {key: data[key] for key in data.files}
-    np.save(image_path, render(scene), allow_pickle=False)
+    for line in sys.stdin:
+        fault = os.environ.get(FAULT_ENV, "")
+        if fault == "exit":
+            print(f"render_worker: failing on purpose ({FAULT_ENV}=exit)", file=sys.stderr)
+            return 1
+        if fault == "abort":
+            os.abort()
+        if fault == "hang":
+            time.sleep(3600.0)
+        request = json.loads(line)
+        with np.load(request["scene"], allow_pickle=False) as data:
+            scene = {key: data[key] for key in data.files}
+        np.save(request["image"], render(scene), allow_pickle=False)
+        print("ok", flush=True)
     return 0
 
 

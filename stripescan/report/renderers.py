@@ -24,12 +24,16 @@ crash never leaves half a picture under the final name.
 
 from __future__ import annotations
 
+import json
 import logging
 import os
+import selectors
 import signal
 import subprocess
 import sys
 import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager, suppress
 from pathlib import Path
 from typing import Literal
 
@@ -56,8 +60,9 @@ RENDERER_ENV = "STRIPESCAN_RENDERER"
 """Environment variable that ``renderer="auto"`` defers to: auto, open3d or matplotlib."""
 WORKER_TIMEOUT_S = 10.0
 """How long (s) the Open3D worker may take over a picture before it is killed and the picture
-drawn by matplotlib. A picture takes 1.5 s (most of it starting Python and Open3D), 4 s at
-worst with both cores of a 2-core machine busy, so this leaves room for a cold disk cache;
+drawn by matplotlib. A worker's first picture takes 1.5 s (most of it starting Python and
+Open3D), 4 s at worst with both cores of a 2-core machine busy, so this leaves room for a
+cold disk cache;
 one attempt only, since a worker this slow means a machine too busy for a second one to do
 better, and ``"auto"`` then tries Open3D no more, so a report loses at most this much."""
 
@@ -70,6 +75,8 @@ WIDTH_PX, HEIGHT_PX, DPI = 1024, 768, 100
 _VIEW_BOX_PX = (16, 40, 784, 660)
 
 _open3d_failure: str | None = None
+_sharing = False  # inside a one_worker block
+_shared: _Worker | None = None  # that block's worker, once started
 
 
 class RenderError(RuntimeError):
@@ -142,63 +149,143 @@ def _choice(renderer: str) -> str:
 
 
 def _render_open3d(scene: ViewScene) -> np.ndarray:
-    """The (H, W, 3) uint8 Open3D picture of ``scene`` for the view box, made in a worker
-    process; raises :class:`RenderError` when the worker fails, dies or times out."""
+    """The (H, W, 3) uint8 Open3D picture of ``scene`` for the view box, made by the worker of
+    the open :func:`one_worker` block, else by a worker of its own; raises
+    :class:`RenderError` when the worker fails, dies or times out (it is stopped then)."""
+    global _shared
     size = (_VIEW_BOX_PX[2], _VIEW_BOX_PX[3])
-    with tempfile.TemporaryDirectory(prefix="stripescan-render-") as folder:
-        scene_file = Path(folder) / "scene.npz"
-        image_file = Path(folder) / "image.npy"
-        np.savez(scene_file, **scene.worker_arrays(size))
-        done = _run_worker(
-            [
-                sys.executable,
-                "-m",
-                "stripescan.report.render_worker",
-                str(scene_file),
-                str(image_file),
-            ],
-            folder,
-        )
-        said = next((line for line in reversed(done.stderr.splitlines()) if line.strip()), "")
-        if done.returncode < 0:
-            try:
-                how = f"killed by {signal.Signals(-done.returncode).name}"
-            except ValueError:
-                how = f"killed by signal {-done.returncode}"
-            raise RenderError(f"render worker {how}: {said}".rstrip(": "))
-        if done.returncode > 0:
-            raise RenderError(f"render worker exited with status {done.returncode}: {said}")
+    if not _sharing:
+        with _Worker() as worker:
+            image = worker.render(scene.worker_arrays(size))
+    else:
+        _shared = _shared or _Worker()
         try:
-            image = np.load(image_file, allow_pickle=False)
-        except (OSError, ValueError) as err:
-            raise RenderError(f"render worker wrote no readable image: {err}") from err
+            image = _shared.render(scene.worker_arrays(size))
+        except RenderError:
+            _shared.close()
+            _shared = None
+            raise
     if image.dtype != np.uint8 or image.shape != (size[1], size[0], 3):
         raise RenderError(f"render worker wrote a {image.dtype} {image.shape} image")
     return image
 
 
-def _run_worker(command: list[str], folder: str) -> subprocess.CompletedProcess[str]:
-    """Run the worker ``command`` in ``folder`` to its end; raises :class:`RenderError` when it
-    takes longer than :data:`WORKER_TIMEOUT_S` (it is killed then)."""
-    # The worker imports this very copy of the package, so that both agree on the scene file,
-    # and runs in the scratch folder, so that the core file of a crash goes with it.
-    env = dict(os.environ)
-    package_root = str(Path(stripescan.__file__).resolve().parents[1])
-    env["PYTHONPATH"] = os.pathsep.join(filter(None, [package_root, env.get("PYTHONPATH")]))
+@contextmanager
+def one_worker(start_for: str | None = None) -> Iterator[None]:
+    """Within the block, the Open3D pictures are drawn by one worker process, started for the
+    first of them and stopped when the block ends: a report pays for starting Python and
+    Open3D once, not once a picture. Where the pictures are to be drawn by renderer
+    ``start_for`` and that would try Open3D, it starts at once instead, so that its import
+    runs beside the work before the pictures. Blocks do not nest."""
+    global _sharing, _shared
+    if _sharing:
+        raise RuntimeError("one_worker blocks do not nest")
+    _sharing = True
     try:
-        return subprocess.run(
-            command,
+        choice = None if start_for in (None, "none") else _choice(start_for)
+        if choice == "open3d" or (choice == "auto" and _open3d_failure is None):
+            _shared = _Worker()
+        yield
+    finally:
+        if _shared is not None:
+            _shared.close()
+        _sharing, _shared = False, None
+
+
+class _Worker:
+    """One render worker process (:mod:`stripescan.report.render_worker`), its scratch folder
+    (the scene and image files, its stderr, and the core file of a crash) and its pipes."""
+
+    def __init__(self) -> None:
+        self._folder = tempfile.TemporaryDirectory(prefix="stripescan-render-")
+        folder = Path(self._folder.name)
+        self._count = 0
+        self._stderr = open(folder / "stderr.txt", "w+", encoding="utf-8", errors="replace")  # noqa: SIM115 - closed in close()
+        # The worker imports this very copy of the package, so that both agree on the scene file.
+        env = dict(os.environ)
+        package_root = str(Path(stripescan.__file__).resolve().parents[1])
+        env["PYTHONPATH"] = os.pathsep.join(filter(None, [package_root, env.get("PYTHONPATH")]))
+        self._process = subprocess.Popen(
+            [sys.executable, "-m", "stripescan.report.render_worker"],
             cwd=folder,
             env=env,
-            stdin=subprocess.DEVNULL,
-            capture_output=True,
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=self._stderr,
             text=True,
             errors="replace",
-            timeout=WORKER_TIMEOUT_S,
-            check=False,
         )
-    except subprocess.TimeoutExpired as err:
-        raise RenderError(f"render worker timed out after {WORKER_TIMEOUT_S:g} s") from err
+
+    def __enter__(self) -> _Worker:
+        return self
+
+    def __exit__(self, *_: object) -> None:
+        self.close()
+
+    def render(self, arrays: dict[str, np.ndarray]) -> np.ndarray:
+        """The image the worker renders of the scene ``arrays``; RenderError when it fails,
+        dies or takes longer than :data:`WORKER_TIMEOUT_S`."""
+        self._count += 1
+        folder = Path(self._folder.name)
+        scene_file = folder / f"scene-{self._count}.npz"
+        image_file = folder / f"image-{self._count}.npy"
+        np.savez(scene_file, **arrays)
+        request = json.dumps({"scene": str(scene_file), "image": str(image_file)})
+        try:
+            self._process.stdin.write(request + "\n")
+            self._process.stdin.flush()
+        except OSError:
+            pass  # it has died: what it said is read below
+        with selectors.DefaultSelector() as selector:
+            selector.register(self._process.stdout, selectors.EVENT_READ)
+            if not selector.select(WORKER_TIMEOUT_S):
+                self.close(kill=True)
+                raise RenderError(f"render worker timed out after {WORKER_TIMEOUT_S:g} s")
+        if self._process.stdout.readline().strip() != "ok":
+            raise RenderError(self._ended())
+        try:
+            image = np.load(image_file, allow_pickle=False)
+        except (OSError, ValueError) as err:
+            raise RenderError(f"render worker wrote no readable image: {err}") from err
+        scene_file.unlink()
+        image_file.unlink()
+        return image
+
+    def _ended(self) -> str:
+        """How the worker ended, with the last line it wrote to stderr."""
+        try:
+            status = self._process.wait(timeout=WORKER_TIMEOUT_S)
+        except subprocess.TimeoutExpired:
+            self.close(kill=True)
+            return "render worker gave no answer and did not end"
+        self._stderr.seek(0)
+        said = next((line for line in reversed(self._stderr.readlines()) if line.strip()), "")
+        said = said.strip()
+        if status < 0:
+            try:
+                how = f"killed by {signal.Signals(-status).name}"
+            except ValueError:
+                how = f"killed by signal {-status}"
+            return f"render worker {how}: {said}".rstrip(": ")
+        return f"render worker exited with status {status}: {said}".rstrip(": ")
+
+    def close(self, *, kill: bool = False) -> None:
+        """Stop the worker (at the end of its input; killed if it does not end at once, or
+        with ``kill``) and remove its folder."""
+        if kill:
+            self._process.kill()
+        if self._process.poll() is None:
+            try:
+                self._process.stdin.close()
+                self._process.wait(timeout=2.0)
+            except (OSError, subprocess.TimeoutExpired):
+                self._process.kill()
+                self._process.wait()
+        for pipe in (self._process.stdin, self._process.stdout):
+            with suppress(OSError):
+                pipe.close()
+        self._stderr.close()
+        self._folder.cleanup()
 
 
 def _draw_mplot3d(fig: Figure, box: tuple[float, float, float, float], scene: ViewScene) -> None:

@@ -38,6 +38,7 @@ from stripescan.calibration.rig_calibration import RigCalibration
 from stripescan.config.replay_config import ReplayConfig
 from stripescan.drivers.session import SessionReader
 from stripescan.report.interactive_report import write_interactive_report
+from stripescan.report.renderers import one_worker
 from stripescan.report.replay_pictures import draw_replay_pictures
 from stripescan.report.replay_report import error_table, replay_report, report_markdown
 from stripescan.report.rerun_log import REPLAY_RERUN_FILE, RerunLog, RerunTarget
@@ -107,60 +108,64 @@ def replay(
     cad = None if scene is None else load_cad(scene)
     problems: list[str] = [f"session: {warning}" for warning in reader.warnings]
 
-    if triangulation is None:
-        triangulation = triangulate_session(
-            reader, config.triangulation, rig=rig, progress=progress("sweeps")
-        )
-    voxels = triangulation.grid.voxels(min_hits=config.voxels.min_hits)
-    log(_triangulation_line(triangulation, voxels))
-    problems += [
-        f"frame {gap.seq} ({gap.file}) skipped: {gap.reason}" for gap in triangulation.gaps
-    ]
-    problems += triangulation_problems(triangulation, config.triangulation)
-
-    voxel_mm = config.triangulation.lattice.voxel_mm
-    started = time.perf_counter()
-    free_space = triangulation.free_space()
-    carved = time.perf_counter() - started
-    modelling = model_voxels(
-        voxels.centroid_mm,
-        cad,
-        config,
-        voxel_mm=voxel_mm,
-        free_space=free_space,
-        progress=progress("models"),
-    )
-    log(_modelling_line(modelling, scene))
-    problems += modelling.problems
-
-    with staged_output(out, fingerprint) as folder:
-        started = time.perf_counter()
-        files = write_clouds(folder, triangulation, voxels, free_space)
-        files.update(_write_obstacles(folder, voxels, modelling))
-        files["models"] = write_models(folder, modelling)
-        written = time.perf_counter() - started
-        started = time.perf_counter()
-        shown = draw_replay_pictures(
-            folder, reader, rig, config, voxels, modelling, cad, progress("pictures")
-        )
-        if config.pictures.renderer != "none":
-            title = f"{session.name}: voxels, objects and model"
-            files["interactive"] = write_interactive_report(
-                folder, title, voxels, modelling, error_table(modelling)
+    # The pictures' worker starts now, so that Open3D loads beside the computing.
+    with one_worker(config.pictures.renderer):
+        if triangulation is None:
+            triangulation = triangulate_session(
+                reader, config.triangulation, rig=rig, progress=progress("sweeps")
             )
-        drawn = time.perf_counter() - started
-        if rerun is not None:
-            files.update(_log_rerun(folder, rerun, reader, rig, triangulation, modelling, voxel_mm))
-        report = replay_report(
-            reader, fingerprint, config, scene, triangulation, voxels, modelling, problems
+        voxels = triangulation.grid.voxels(min_hits=config.voxels.min_hits)
+        log(_triangulation_line(triangulation, voxels))
+        problems += [
+            f"frame {gap.seq} ({gap.file}) skipped: {gap.reason}" for gap in triangulation.gaps
+        ]
+        problems += triangulation_problems(triangulation, config.triangulation)
+
+        voxel_mm = config.triangulation.lattice.voxel_mm
+        started = time.perf_counter()
+        free_space = triangulation.free_space()
+        carved = time.perf_counter() - started
+        modelling = model_voxels(
+            voxels.centroid_mm,
+            cad,
+            config,
+            voxel_mm=voxel_mm,
+            free_space=free_space,
+            progress=progress("models"),
         )
-        report["files"] = files
-        report["pictures"] = shown
-        report["stages"]["free_space"] = {"seconds": carved}
-        report["stages"]["output"] = {"seconds": written}
-        report["stages"]["pictures"] = {"seconds": drawn}
-        write_yaml(folder / REPORT_YAML, report)
-        write_text_atomic(folder / REPORT_MD, report_markdown(report, modelling))
+        log(_modelling_line(modelling, scene))
+        problems += modelling.problems
+
+        with staged_output(out, fingerprint) as folder:
+            started = time.perf_counter()
+            files = write_clouds(folder, triangulation, voxels, free_space)
+            files.update(_write_obstacles(folder, voxels, modelling))
+            files["models"] = write_models(folder, modelling)
+            written = time.perf_counter() - started
+            started = time.perf_counter()
+            shown = draw_replay_pictures(
+                folder, reader, rig, config, voxels, modelling, cad, progress("pictures")
+            )
+            if config.pictures.renderer != "none":
+                title = f"{session.name}: voxels, objects and model"
+                files["interactive"] = write_interactive_report(
+                    folder, title, voxels, modelling, error_table(modelling)
+                )
+            drawn = time.perf_counter() - started
+            if rerun is not None:
+                files.update(
+                    _log_rerun(folder, rerun, reader, rig, triangulation, modelling, voxel_mm)
+                )
+            report = replay_report(
+                reader, fingerprint, config, scene, triangulation, voxels, modelling, problems
+            )
+            report["files"] = files
+            report["pictures"] = shown
+            report["stages"]["free_space"] = {"seconds": carved}
+            report["stages"]["output"] = {"seconds": written}
+            report["stages"]["pictures"] = {"seconds": drawn}
+            write_yaml(folder / REPORT_YAML, report)
+            write_text_atomic(folder / REPORT_MD, report_markdown(report, modelling))
     log(f"wrote {out} ({len(shown)} pictures, {REPORT_YAML}, {REPORT_MD})")
     return ReplayResult(out, plain(report), tuple(problems))
 
