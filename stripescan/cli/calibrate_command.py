@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 from stripescan.calibration.camera_model import DISTORTION_MODELS
-from stripescan.workflows.calibration_routine import STEPS
+from stripescan.workflows.calibration_steps import STEP_NAMES
 
 
 def add_parser(commands: argparse._SubParsersAction) -> None:
@@ -22,7 +22,7 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
         "--accept), the files it replaces kept in RIG_DIR/history/<time>/; otherwise exit 1. "
         "Every run's report goes to RIG_DIR/reports/<time>/.",
     )
-    parser.add_argument("step", nargs="?", choices=(*STEPS, "all"))
+    parser.add_argument("step", nargs="?", choices=(*STEP_NAMES, "all"))
     parser.add_argument(
         "--print-gates", action="store_true", help="print every gate's default and why, and exit"
     )
@@ -128,7 +128,7 @@ def run(args: argparse.Namespace) -> int:
     session = SessionReader(args.session)
     in_force_path = rig_in_force_path(args.out, session, args.rig)
     in_force = load_rig_calibration(in_force_path)
-    steps = tuple(STEPS) if args.step == "all" else (args.step,)
+    steps = STEP_NAMES if args.step == "all" else (args.step,)
 
     def progress(step: str) -> None:
         if not args.quiet:

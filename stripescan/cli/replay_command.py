@@ -100,15 +100,23 @@ def run(args: argparse.Namespace) -> int:
     if not args.sessions or args.out is None:
         print("stripescan replay: give SESSION... and --out DIR", file=sys.stderr)
         return 2
-    config = replay_config(args)
     if len(args.sessions) > 1 or args.scheduler is not None:
         if rerun_target(args) is not None:
             raise ValueError("--rerun and --rerun-connect log one session's replay, not a batch")
-        return _replay_batch(args, config)
-    # One session and no scheduler: nothing of Dask is imported, let alone started.
-    return replay_one(
-        args.sessions[0], args.out, config, args, cad_scene=args.cad, rerun=rerun_target(args)
-    )
+        return _replay_batch(args, replay_config(args))
+    from stripescan.report.renderers import one_worker
+
+    # One session and no scheduler: nothing of Dask is imported, let alone started. The
+    # pictures' worker starts before the replay's modules load, and loads Open3D beside them.
+    with one_worker(None if args.no_pictures else "auto"):
+        return replay_one(
+            args.sessions[0],
+            args.out,
+            replay_config(args),
+            args,
+            cad_scene=args.cad,
+            rerun=rerun_target(args),
+        )
 
 
 def _replay_batch(args: argparse.Namespace, config: object) -> int:

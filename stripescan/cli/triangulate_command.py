@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 
 from stripescan.cli.modelling_options import voxel_size_mm
-from stripescan.triangulation.stripes import METHODS, StripeSettings
+from stripescan.triangulation.stripe_settings import METHODS, StripeSettings
 
 
 def add_parser(commands: argparse._SubParsersAction) -> None:

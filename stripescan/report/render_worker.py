@@ -160,11 +160,15 @@ def render(scene: Mapping[str, np.ndarray]) -> np.ndarray:
 def main(argv: Sequence[str] | None = None) -> int:
     """Serve pictures: per line on stdin, a JSON object naming a ``scene`` file and the
     ``image`` file to write, render it and answer ``ok`` on a line of stdout; 0 at the end of
-    the input. Open3D is imported once, for the first picture."""
+    the input. Open3D is imported once, at the start."""
     args = sys.argv[1:] if argv is None else list(argv)
     if args:
         print("usage: python -m stripescan.report.render_worker < REQUESTS", file=sys.stderr)
         return 2
+    # Loaded before the first request, which a parent that starts the worker early has not
+    # sent yet: the import, most of a picture's time, runs beside the parent's work.
+    import open3d  # noqa: F401
+
     for line in sys.stdin:
         fault = os.environ.get(FAULT_ENV, "")
         if fault == "exit":

@@ -17,9 +17,10 @@ process (see :func:`open3d_unavailable_reason`), so a report of many pictures pa
 failure once, at most :data:`WORKER_TIMEOUT_S`;
 ``"open3d"`` always tries and raises :class:`RenderError` on failure.
 
-matplotlib draws through its Agg canvas directly, never pyplot, so importing this module
-changes no backend. A picture is written whole or not at all (``utils.atomic_files``), so a
-crash never leaves half a picture under the final name.
+matplotlib draws through its Agg canvas directly, never pyplot, so drawing changes no
+backend; it is imported when first drawn with, so that a worker can be started
+(:func:`one_worker`) before anything heavy is loaded. A picture is written whole or not at
+all (``utils.atomic_files``), so a crash never leaves half a picture under the final name.
 """
 
 from __future__ import annotations
@@ -35,13 +36,9 @@ import tempfile
 from collections.abc import Iterator
 from contextlib import contextmanager, suppress
 from pathlib import Path
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
-from matplotlib.patches import Patch
-from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection
 
 import stripescan
 from stripescan.report.view_scene import (
@@ -52,6 +49,9 @@ from stripescan.report.view_scene import (
     ViewScene,
 )
 from stripescan.utils.atomic_files import atomic_file
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 RendererName = Literal["open3d", "matplotlib"]
 RendererChoice = Literal["auto", "open3d", "matplotlib"]
@@ -129,6 +129,8 @@ def draw_scene(path: str | Path, scene: ViewScene, renderer: str) -> RendererNam
         )
         if scene.note:
             fig.text(0.5, 0.905, scene.note, ha="center", fontsize=11, color="#a00000")
+    from matplotlib.patches import Patch
+
     handles = [Patch(facecolor=colour, label=label) for colour, label in scene.legend]
     if handles:
         fig.legend(handles=handles, loc="center right", frameon=False)
@@ -176,10 +178,12 @@ def one_worker(start_for: str | None = None) -> Iterator[None]:
     first of them and stopped when the block ends: a report pays for starting Python and
     Open3D once, not once a picture. Where the pictures are to be drawn by renderer
     ``start_for`` and that would try Open3D, it starts at once instead, so that its import
-    runs beside the work before the pictures. Blocks do not nest."""
+    runs beside the work before the pictures. A block inside another shares the outer one's
+    worker."""
     global _sharing, _shared
     if _sharing:
-        raise RuntimeError("one_worker blocks do not nest")
+        yield
+        return
     _sharing = True
     try:
         choice = None if start_for in (None, "none") else _choice(start_for)
@@ -290,6 +294,8 @@ class _Worker:
 
 def _draw_mplot3d(fig: Figure, box: tuple[float, float, float, float], scene: ViewScene) -> None:
     """Draw ``scene`` with mplot3d into the figure's ``box`` (fractions: left, bottom, w, h)."""
+    from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection
+
     left, bottom, width, height = box
     # A little narrower than the box, so that the z axis's label clears the legend.
     ax = fig.add_axes((left, bottom, 0.94 * width, height), projection="3d", computed_zorder=False)
@@ -332,6 +338,9 @@ def _draw_mplot3d(fig: Figure, box: tuple[float, float, float, float], scene: Vi
 
 def new_figure(title: str) -> Figure:
     """A blank 1024 × 768 px figure on an Agg canvas, titled."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
     fig = Figure(figsize=(WIDTH_PX / DPI, HEIGHT_PX / DPI), dpi=DPI, facecolor="white")
     FigureCanvasAgg(fig)
     fig.suptitle(title, fontsize=14, y=0.975)

@@ -42,6 +42,7 @@ from stripescan.workflows.calibration_images import (
     pairs_from_session,
     session_views,
 )
+from stripescan.workflows.calibration_steps import STEP_NAMES
 from stripescan.workflows.scanning import BoardShutdown, ScanSummary, scan
 
 REGION_MARGIN_PX = 20.0  # a proposed region reaches this far past where its laser can be seen
@@ -367,18 +368,15 @@ def handeye_step(
     return replace(rig, T_flange_sensor=result.T_mount_sensor), gates
 
 
-STEPS = {
-    "intrinsics": intrinsics_step,
-    "stereo": stereo_step,
-    "lasers": lasers_step,
-    "handeye": handeye_step,
-}
+STEPS = dict(
+    zip(STEP_NAMES, (intrinsics_step, stereo_step, lasers_step, handeye_step), strict=True)
+)
 
 
 def calibrate(
     data: CalibrationData,
     in_force: RigCalibration,
-    steps: tuple[str, ...] = tuple(STEPS),
+    steps: tuple[str, ...] = STEP_NAMES,
     limits: GateLimits = GateLimits(),  # noqa: B008 - frozen, so a safe default
     progress: Callable[[str], None] | None = None,
 ) -> CalibrationRun:
