@@ -13,6 +13,9 @@ $(STAMP): pyproject.toml scripts/system-deps.sh
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
 	$(BIN)/python -m pip install -q -e '.[test,cluster,ros,rerun]'
+	# One replay compiles and caches the kernels a replay runs (about 20 s, once), so that
+	# the first one a user runs starts warm.
+	$(BIN)/stripescan replay fixtures/sessions/fig10 --out $(VENV)/warm-up --no-pictures --quiet
 	touch $(STAMP)
 
 demo: $(STAMP)

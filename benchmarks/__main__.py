@@ -64,7 +64,9 @@ SUMMARY = (
         "model_fig10_250_paper_measure",
     ),
     ("Table 1, 250 nodes, point to mesh (mm; baseline the paper)", "model_fig10_250_point_to_mesh"),
-    ("replay of Fig. 10, total (s)", "replay_fig10_total"),
+    ("replay of Fig. 10, the whole process, warm (s)", "replay_fig10_total"),
+    ("  over its computing stages (x)", "replay_fig10_total_over_computing"),
+    ("  cold, every kernel compiled (s; baseline warm)", "replay_fig10_cold_total"),
     (
         "live model update per sweep (ms; baseline a fit from scratch)",
         "live_model_update_per_sweep",
@@ -76,9 +78,9 @@ SUMMARY = (
     ("  triangulation (s)", "replay_fig10_triangulation"),
     ("  CAD subtraction (s)", "replay_fig10_cad"),
     ("  density (s)", "replay_fig10_density"),
-    ("  GNG, 5 node counts (s)", "replay_fig10_gng"),
+    ("  GNG, 250 nodes (s)", "replay_fig10_gng"),
     ("  output files (s)", "replay_fig10_output"),
-    ("  pictures (s)", "replay_fig10_pictures"),
+    ("  pictures, beyond those drawn beside the computing (s)", "replay_fig10_pictures"),
     ("replay peak memory (MiB)", "replay_fig10_peak_memory"),
 )
 

@@ -1,51 +1,83 @@
-"""The replay of the bundled Fig. 10 session end to end, as `stripescan replay` runs it: the
-wall time of each stage and the whole, and the peak memory (resident set) of the process.
+"""The replay of the bundled Fig. 10 session as a user runs it: ``stripescan replay`` as a
+whole process, pictures included, warm (numba's compiled kernels cached, as the install's
+warm-up leaves them) and cold (an empty kernel cache).
 
-It runs in a child process so that its peak memory is its own, not the benchmark suite's."""
+Warm: the median of runs of the wall time of the whole process beside the sum of its computing
+stages (the triangulation, the CAD, density and GNG stages, the free space and the output
+files, as report.yaml times them), their ratio (what starting Python, importing the libraries,
+the pictures beyond what is drawn beside the computing, and ending cost), each stage's time,
+the pictures drawn by Open3D, and the peak memory (resident set) of the process. Cold: one run
+with numba's cache in an empty folder, so that every kernel is compiled."""
 
 from __future__ import annotations
 
-import json
+import os
 import resource
+import statistics
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
-from benchmarks.figures import Figure
-from tests.conftest import SESSIONS
+import yaml
 
-NODES = "50,100,150,200,250"
-_CHILD = """
-import json, sys, time
-from stripescan.workflows.replay import replay
-from stripescan.config.replay_config import ModelSettings, ReplayConfig
-config = ReplayConfig(model=ModelSettings(nodes=tuple(int(n) for n in sys.argv[3].split(","))))
-started = time.perf_counter()
-report = replay(sys.argv[1], sys.argv[2], config).report
-stages = {name: stage["seconds"] for name, stage in report["stages"].items() if "seconds" in stage}
-print(json.dumps({"total": time.perf_counter() - started, "stages": stages,
-                  "pictures": report["pictures"]}))
-"""
+from benchmarks.figures import Figure
+from tests.conftest import ROOT, SESSIONS
+
+RUNS = 5
+COMPUTING = ("triangulation", "cad", "density", "gng", "free_space", "output")
+
+
+def _replay(out: Path, env: dict[str, str]) -> tuple[float, dict]:
+    """The wall time (s) of one ``stripescan replay`` process into ``out`` and its report."""
+    started = time.perf_counter()
+    subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "stripescan",
+            "replay",
+            str(SESSIONS / "fig10"),
+            "--out",
+            str(out),
+            "--quiet",
+        ],  # fmt: skip
+        cwd=ROOT,
+        env=env,
+        check=True,
+        capture_output=True,
+    )
+    seconds = time.perf_counter() - started
+    return seconds, yaml.safe_load((out / "report.yaml").read_text())
 
 
 def run() -> list[Figure]:
+    env = dict(os.environ)
     with tempfile.TemporaryDirectory() as folder:
-        out = Path(folder) / "replay"
         before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-        done = subprocess.run(
-            [sys.executable, "-c", _CHILD, str(SESSIONS / "fig10"), str(out), NODES],
-            capture_output=True,
-            text=True,
-            check=True,
-        )
+        runs = [_replay(Path(folder) / f"warm-{k}", env) for k in range(RUNS)]
         peak_kib = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-    result = json.loads(done.stdout.strip().splitlines()[-1])
-    figures = [Figure("replay_fig10_total", result["total"], "s")]
-    figures += [
-        Figure(f"replay_fig10_{stage}", seconds, "s") for stage, seconds in result["stages"].items()
+        cache = Path(folder) / "numba-cache"
+        cold, _ = _replay(Path(folder) / "cold", {**env, "NUMBA_CACHE_DIR": str(cache)})
+    stages = [
+        {name: stage["seconds"] for name, stage in report["stages"].items() if "seconds" in stage}
+        for _, report in runs
     ]
-    drawn_by_open3d = sum(renderer == "open3d" for renderer in result["pictures"].values())
+    total = statistics.median(seconds for seconds, _ in runs)
+    computing = statistics.median(sum(s[name] for name in COMPUTING) for s in stages)
+    figures = [
+        Figure("replay_fig10_total", total, "s"),
+        Figure("replay_fig10_computing_stages", computing, "s"),
+        Figure("replay_fig10_total_over_computing", total / computing, "x"),
+        Figure("replay_fig10_cold_total", cold, "s", baseline=total),
+    ]
+    figures += [
+        Figure(f"replay_fig10_{name}", statistics.median(s[name] for s in stages), "s")
+        for name in stages[0]
+    ]
+    pictures = runs[0][1]["pictures"]
+    drawn_by_open3d = sum(renderer == "open3d" for renderer in pictures.values())
     figures.append(Figure("replay_fig10_pictures_by_open3d", float(drawn_by_open3d), "pictures"))
     # ru_maxrss of children is the largest of any child so far: ours, unless an earlier one
     # (the MDP environment's, say) was larger, which `before` shows.

@@ -4,7 +4,6 @@ made even of an empty scan."""
 
 from __future__ import annotations
 
-import json
 import subprocess
 import sys
 from pathlib import Path
@@ -260,8 +259,7 @@ def _run_worker_on(scene: dict[str, np.ndarray], folder: Path) -> np.ndarray:
     """The worker's picture of ``scene``, skipping the test where Open3D cannot render."""
     np.savez(folder / "scene.npz", **scene)
     done = subprocess.run(
-        [sys.executable, "-m", "stripescan.report.render_worker"],
-        input=json.dumps({"scene": "scene.npz", "image": "image.npy"}) + "\n",
+        [sys.executable, "-c", _RENDER_SCENE_FILE],
         cwd=folder,
         capture_output=True,
         text=True,
@@ -270,8 +268,17 @@ def _run_worker_on(scene: dict[str, np.ndarray], folder: Path) -> np.ndarray:
     )
     if done.returncode < 0 or "could open no hidden window" in done.stderr:
         pytest.skip(f"Open3D cannot render on this machine: {done.stderr[-300:]}")
-    assert done.returncode == 0 and done.stdout == "ok\n", done.stderr
+    assert done.returncode == 0, done.stderr
     return np.load(folder / "image.npy")
+
+
+# The worker's rendering alone, in a process of its own as the worker runs it.
+_RENDER_SCENE_FILE = """
+import numpy as np
+from stripescan.report.render_worker import render
+with np.load("scene.npz") as data:
+    np.save("image.npy", render(dict(data)))
+"""
 
 
 def test_the_worker_draws_the_view_asked_for_exactly_and_always_alike(tmp_path: Path) -> None:
@@ -414,13 +421,18 @@ def test_a_reports_pictures_share_one_worker_started_at_once_and_stopped_after(
             pictures.model_figure(tmp_path / "m.png", nodes, edges, triangles, cluster),
             pictures.voxels_figure(tmp_path / "v.png", FLOOR, _centres(BLOCKS[0])),
         }
+        errors = {"paper's measure": ([5.0, 4.0], [0.5, 0.4])}
+        chart = renderers.chart_later(
+            tmp_path / "e.png", "error_figure", node_counts=[50, 100], errors_mm=errors
+        )
+        assert chart.result() == "matplotlib"  # drawn by the worker too
     if renderers.open3d_unavailable_reason() is not None:
         pytest.skip(f"Open3D cannot render here: {renderers.open3d_unavailable_reason()}")
     assert used == {"open3d"} and len(runs) == 1
     assert runs[0].poll() == 0  # ended at the end of its input, not killed
     with renderers.one_worker("matplotlib"):
         assert len(runs) == 1  # no worker for pictures that will not try Open3D
-    for name in ("o", "m", "v"):
+    for name in ("o", "m", "v", "e"):
         _read(tmp_path / f"{name}.png")
 
 

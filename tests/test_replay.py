@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import shutil
+import subprocess
+import sys
 from dataclasses import replace
 
 import cv2
@@ -19,7 +21,7 @@ from stripescan.triangulation.free_space import FREE_SPACE_PLY, read_free_space_
 from stripescan.triangulation.ply import read_ply_fields
 from stripescan.workflows.obstacle_models import load_cad, model_voxels
 from stripescan.workflows.replay import replay
-from tests.conftest import SESSIONS
+from tests.conftest import ROOT, SESSIONS
 from tests.helpers.reports import without_times
 
 FIG10 = SESSIONS / "fig10"
@@ -102,6 +104,40 @@ def test_replaying_the_same_session_twice_gives_the_same_report(short_session, t
     # and again into the same folder: this session's own results are replaced
     again = replay(short_session, tmp_path / "a", NO_PICTURES).report
     assert without_times(again) == without_times(first)
+
+
+def test_the_replay_process_leaves_its_pictures_to_the_worker(short_session, tmp_path):
+    """`stripescan replay` as a program: every picture drawn, the 3D ones by Open3D, in the
+    one render worker, which draws the 2D charts too, so the replay never loads matplotlib."""
+    out = tmp_path / "out"
+    done = subprocess.run(
+        [sys.executable, "-c", _REPLAY_AND_SAY_WHAT_LOADED, str(short_session), str(out)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=True,
+    )
+    pictures = yaml.safe_load((out / "report.yaml").read_text())["pictures"]
+    if set(pictures.values()) == {"matplotlib"}:
+        pytest.skip(f"Open3D cannot render on this machine: {done.stderr[-300:]}")
+    assert pictures == {
+        "voxels.png": "open3d",
+        "obstacles.png": "open3d",
+        "model-250.png": "open3d",
+        "stripe.png": "matplotlib",
+        "errors.png": "matplotlib",
+    }
+    assert done.stdout.split() == ["status", "0", "matplotlib", "False"]
+    assert all(cv2.imread(str(out / name)) is not None for name in pictures)
+
+
+_REPLAY_AND_SAY_WHAT_LOADED = """
+import sys
+from stripescan.cli import main
+status = main(["replay", sys.argv[1], "--out", sys.argv[2], "--quiet"])
+print("status", status, "matplotlib", "matplotlib" in sys.modules)
+"""
 
 
 def test_print_config_writes_every_default(capsys):

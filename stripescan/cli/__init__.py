@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import errno
+import gc
 import sys
 from collections.abc import Sequence
 
@@ -74,3 +75,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (ValueError, OSError) as exc:
         print(f"stripescan {args.command}: {exc}", file=sys.stderr)
         return 1 if isinstance(exc, OSError) and exc.errno in STORAGE_FAULTS else 2
+
+
+def run_command() -> None:
+    """The ``stripescan`` program: :func:`main`, then exit with its status. What a command
+    leaves behind is frozen out of the interpreter's last garbage collection, which would walk
+    every object a replay made (0.4 s of the bundled session's replay) only to free memory the
+    operating system takes back as the process ends."""
+    status = main()
+    gc.freeze()
+    sys.exit(status)

@@ -1,7 +1,5 @@
 """``python -m stripescan.cli``: the ``stripescan`` command."""
 
-import sys
+from stripescan.cli import run_command
 
-from stripescan.cli import main
-
-sys.exit(main())
+run_command()

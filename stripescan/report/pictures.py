@@ -3,10 +3,11 @@
 and nodes (Fig. 13), a stripe image with its extracted centres, and the modelling error against
 the number of nodes beside the paper's Table 1.
 
-Each 3D picture is a :class:`~stripescan.report.view_scene.ViewScene` drawn by
-:func:`~stripescan.report.renderers.draw_scene` (Open3D, or matplotlib where Open3D cannot
-render; the ``renderer`` argument chooses, see :mod:`stripescan.report.renderers`); the 2D ones
-are drawn by matplotlib. Every function returns the renderer that made its picture. The same
+Each 3D picture is a :class:`~stripescan.report.view_scene.ViewScene` (made by the ``*_scene``
+functions) drawn by :func:`~stripescan.report.renderers.draw_scene` (Open3D, or matplotlib
+where Open3D cannot render; the ``renderer`` argument chooses, see
+:mod:`stripescan.report.renderers`); the 2D ones are drawn by matplotlib. Every ``*_figure``
+function returns the renderer that made its picture. The same
 input gives the same picture: the view is fixed and colours come from a fixed cycle by cluster
 index.
 """
@@ -17,7 +18,6 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
-from matplotlib.colors import to_rgb
 
 from stripescan.report.renderers import (
     DPI,
@@ -72,8 +72,17 @@ def voxels_figure(
     *,
     renderer: RendererChoice = "auto",
 ) -> RendererName:
-    """Draw the measured voxels over the CAD's (the paper's Fig. 11) as small cubes into PNG
-    ``path``; return the renderer that drew it.
+    """Draw :func:`voxels_scene` into PNG ``path``; return the renderer that drew it."""
+    scene = voxels_scene(measured_ijk_or_centres_mm, cad_centres_mm, voxel_mm)
+    return draw_scene(path, scene, renderer)
+
+
+def voxels_scene(
+    measured_ijk_or_centres_mm: np.ndarray,
+    cad_centres_mm: np.ndarray | tuple[np.ndarray, np.ndarray],
+    voxel_mm: float = 10.0,
+) -> ViewScene:
+    """The measured voxels over the CAD's (the paper's Fig. 11) as small cubes.
 
     ``measured_ijk_or_centres_mm`` is (N, 3): integer voxel indices on the lattice of
     ``voxel_mm`` cubes cornered at the world origin (see :class:`triangulation.voxels.Lattice`),
@@ -92,9 +101,9 @@ def voxels_figure(
     if isinstance(cad_centres_mm, tuple):
         vertices = _points(cad_centres_mm[0], "CAD mesh vertices")
         faces = _indices(cad_centres_mm[1], 3, len(vertices), "CAD mesh triangles")
-        scene.add_triangles(vertices[faces], np.broadcast_to(to_rgb(_CAD), (len(faces), 3)))
+        scene.add_triangles(vertices[faces], np.broadcast_to(_rgb(_CAD), (len(faces), 3)))
         cad_label = f"CAD mesh: {_counted(len(faces), 'triangle')}"
-        centres, rgb = measured, np.broadcast_to(to_rgb(_MEASURED), measured.shape)
+        centres, rgb = measured, np.broadcast_to(_rgb(_MEASURED), measured.shape)
     else:
         cad = _points(cad_centres_mm, "cad_centres_mm")
         cad_label = f"CAD: {_counted(len(cad), 'voxel')}"
@@ -102,15 +111,15 @@ def voxels_figure(
         centres = np.concatenate([measured, cad])
         rgb = np.concatenate(
             [
-                np.broadcast_to(to_rgb(_MEASURED), measured.shape),
-                np.broadcast_to(to_rgb(_CAD), cad.shape),
+                np.broadcast_to(_rgb(_MEASURED), measured.shape),
+                np.broadcast_to(_rgb(_CAD), cad.shape),
             ]
         )
     scene.add_voxels(centres, rgb, lattice.voxel_mm)
     scene.legend = [(_MEASURED, f"measured: {_counted(len(measured), 'voxel')}"), (_CAD, cad_label)]
     if len(measured) == 0:
         scene.note = "no measured voxels"
-    return draw_scene(path, scene, renderer)
+    return scene
 
 
 def obstacles_figure(
@@ -121,15 +130,26 @@ def obstacles_figure(
     voxel_mm: float = 10.0,
     renderer: RendererChoice = "auto",
 ) -> RendererName:
-    """Draw the obstacle voxels (the paper's Fig. 12) as cubes of ``voxel_mm`` (mm) into PNG
-    ``path``, coloured by ``cluster`` (N,) int (-1 for none) if given; return the renderer.
+    """Draw :func:`obstacles_scene` into PNG ``path``; return the renderer that drew it."""
+    scene = obstacles_scene(obstacle_centres_mm, cluster, voxel_mm=voxel_mm)
+    return draw_scene(path, scene, renderer)
+
+
+def obstacles_scene(
+    obstacle_centres_mm: np.ndarray,
+    cluster: np.ndarray | None = None,
+    *,
+    voxel_mm: float = 10.0,
+) -> ViewScene:
+    """The obstacle voxels (the paper's Fig. 12) as cubes of ``voxel_mm`` (mm), coloured by
+    ``cluster`` (N,) int (-1 for none) if given.
 
     ``obstacle_centres_mm`` (N, 3) are the centres of voxels of one lattice (mm, world). No
     obstacles make a picture that says so.
     """
     centres = _points(obstacle_centres_mm, "obstacle_centres_mm")
     if cluster is None:
-        rgb = np.broadcast_to(to_rgb(_OBSTACLE), centres.shape)
+        rgb = np.broadcast_to(_rgb(_OBSTACLE), centres.shape)
         legend = [(_OBSTACLE, f"obstacles: {_counted(len(centres), 'voxel')}")]
         title = f"Obstacle voxels: {len(centres)}"
     else:
@@ -141,7 +161,7 @@ def obstacles_figure(
     scene.add_voxels(centres, rgb, Lattice(voxel_mm).voxel_mm)
     if len(centres) == 0:
         scene.note = "no obstacle voxels"
-    return draw_scene(path, scene, renderer)
+    return scene
 
 
 def model_figure(
@@ -153,8 +173,15 @@ def model_figure(
     *,
     renderer: RendererChoice = "auto",
 ) -> RendererName:
-    """Draw a GNG model (the paper's Fig. 13) into PNG ``path``: its patches shaded in their
-    cluster's colour, its edges as lines and its nodes as dots; return the renderer.
+    """Draw :func:`model_scene` into PNG ``path``; return the renderer that drew it."""
+    return draw_scene(path, model_scene(nodes_mm, edges, triangles, cluster), renderer)
+
+
+def model_scene(
+    nodes_mm: np.ndarray, edges: np.ndarray, triangles: np.ndarray, cluster: np.ndarray
+) -> ViewScene:
+    """A GNG model (the paper's Fig. 13): its patches shaded in their cluster's colour, its
+    edges as lines and its nodes as dots.
 
     ``nodes_mm`` (K, 3) node positions (mm, world), ``edges`` (E, 2) and ``triangles`` (T, 3)
     node indices, ``cluster`` (K,) int the cluster of each node, -1 for none (as
@@ -173,14 +200,14 @@ def model_figure(
     tinted = _cluster_rgb(labels[faces[:, 0]]) * (1.0 - _PATCH_TINT) + _PATCH_TINT
     scene.add_triangles(nodes[faces], tinted)
     scene.segments_mm = nodes[pairs]
-    scene.segment_rgb = np.broadcast_to(to_rgb(_EDGE), (len(pairs), 3))
+    scene.segment_rgb = np.broadcast_to(_rgb(_EDGE), (len(pairs), 3))
     scene.points_mm = nodes
     scene.point_rgb = _cluster_rgb(labels)
     if len(nodes) == 0:
         scene.note = "empty model: no nodes"
     elif len(faces) == 0:
         scene.note = "no patches: no three nodes are joined pairwise"
-    return draw_scene(path, scene, renderer)
+    return scene
 
 
 def stripe_figure(
@@ -298,11 +325,18 @@ def error_figure(
     return "matplotlib"
 
 
+def _rgb(colour: str) -> tuple[float, float, float]:
+    """The 0…1 RGB of a ``#rrggbb`` colour (without matplotlib, which a replay leaves to its
+    render worker)."""
+    red, green, blue = (int(colour[k : k + 2], 16) / 255.0 for k in (1, 3, 5))
+    return red, green, blue
+
+
 def _cluster_rgb(labels: np.ndarray) -> np.ndarray:
     """The (N, 3) colours of cluster ``labels`` (N,)."""
-    table = np.array([to_rgb(c) for c in _CYCLE])
+    table = np.array([_rgb(c) for c in _CYCLE])
     rgb = table[np.maximum(labels, 0) % len(_CYCLE)]
-    rgb[labels < 0] = to_rgb(_UNCLUSTERED)
+    rgb[labels < 0] = _rgb(_UNCLUSTERED)
     return rgb
 
 

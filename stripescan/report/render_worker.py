@@ -1,14 +1,15 @@
-"""Render the scenes of :mod:`stripescan.report.pictures` with Open3D, in a process of its own
-that serves one picture after another: ``python -m stripescan.report.render_worker``, each
-request a line of JSON on stdin (``{"scene": SCENE.npz, "image": IMAGE.npy}``), each answered
-``ok`` on a line of stdout once the image is written.
+"""Draw the 3D pictures of :mod:`stripescan.report.pictures` with Open3D, in a process of its
+own that serves one picture after another: ``python -m stripescan.report.render_worker``, each
+request a line of JSON on stdin (see :func:`main`), each answered ``ok`` on a line of stdout
+once the picture is written; it draws the 2D charts of a report too, so that the process that
+asks for them need not load matplotlib.
 
-The scene arrives as an ``np.savez`` file of plain arrays (never pickles) holding
-already-shaded geometry in the world frame (mm), drawn unlit so the colours come out exactly as
-given, and an orthographic view; the picture goes back as an ``np.save`` (H, W, 3) uint8 RGB
-array. A worker that ends before it answers (an error, death by a signal) wrote no image, and
-the parent, which kills a worker that takes too long, draws the picture with matplotlib
-instead.
+The scene arrives as an ``np.savez`` file of plain arrays (never pickles,
+:class:`~stripescan.report.view_scene.ViewScene`) holding already-shaded geometry in the world
+frame (mm), drawn unlit so the colours come out exactly as given, in an orthographic view
+(:func:`render`, which takes the arrays below). A worker that ends before it answers (an error,
+death by a signal) wrote no picture, and the parent, which kills a worker that takes too long,
+draws the picture with matplotlib instead.
 
 It draws with Open3D's legacy visualizer in a hidden window, which with no display renders
 through an EGL offscreen context: on a machine with no GPU that is Mesa's llvmpipe, and the
@@ -158,16 +159,24 @@ def render(scene: Mapping[str, np.ndarray]) -> np.ndarray:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Serve pictures: per line on stdin, a JSON object naming a ``scene`` file and the
-    ``image`` file to write, render it and answer ``ok`` on a line of stdout; 0 at the end of
-    the input. Open3D is imported once, at the start."""
+    """Serve pictures: per line on stdin, a JSON object saying what to ``draw`` (``scene``: a
+    :class:`ViewScene` file as ``arrays``, drawn by Open3D within the picture's title, legend
+    and caption; or a 2D chart of :data:`renderers.CHARTS`, its arrays in ``arrays`` and its
+    other arguments in ``values``) and the ``picture`` to write; draw it and answer ``ok`` on
+    a line of stdout; 0 at the end of the input. Open3D and matplotlib are imported once, at
+    the start."""
     args = sys.argv[1:] if argv is None else list(argv)
     if args:
         print("usage: python -m stripescan.report.render_worker < REQUESTS", file=sys.stderr)
         return 2
     # Loaded before the first request, which a parent that starts the worker early has not
-    # sent yet: the import, most of a picture's time, runs beside the parent's work.
+    # sent yet: the imports, most of a picture's time, run beside the parent's work.
     import open3d  # noqa: F401
+    from matplotlib.figure import Figure  # noqa: F401
+
+    from stripescan.report import pictures
+    from stripescan.report.renderers import CHARTS, SCENE, compose_picture, open3d_view_size
+    from stripescan.report.view_scene import ViewScene
 
     for line in sys.stdin:
         fault = os.environ.get(FAULT_ENV, "")
@@ -179,9 +188,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         if fault == "hang":
             time.sleep(3600.0)
         request = json.loads(line)
-        with np.load(request["scene"], allow_pickle=False) as data:
-            scene = {key: data[key] for key in data.files}
-        np.save(request["image"], render(scene), allow_pickle=False)
+        draw, picture = request["draw"], request["picture"]
+        if draw == SCENE:
+            scene = ViewScene.read(request["arrays"])
+            compose_picture(picture, scene, render(scene.worker_arrays(open3d_view_size())))
+        elif draw in CHARTS:
+            with np.load(request["arrays"], allow_pickle=False) as data:
+                arrays = {key: data[key] for key in data.files}
+            getattr(pictures, draw)(picture, **arrays, **request["values"])
+        else:
+            raise ValueError(f"render_worker: no picture {draw!r}")
         print("ok", flush=True)
     return 0
 

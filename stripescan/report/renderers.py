@@ -33,7 +33,8 @@ import signal
 import subprocess
 import sys
 import tempfile
-from collections.abc import Iterator
+import time
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager, suppress
 from pathlib import Path
 from typing import TYPE_CHECKING, Literal
@@ -48,7 +49,7 @@ from stripescan.report.view_scene import (
     POINT_SIZE_PX,
     ViewScene,
 )
-from stripescan.utils.atomic_files import atomic_file
+from stripescan.utils.atomic_files import atomic_file, write_bytes_atomic
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -69,6 +70,8 @@ better, and ``"auto"`` then tries Open3D no more, so a report loses at most this
 _log = logging.getLogger(__name__)
 
 _CHOICES = ("auto", "open3d", "matplotlib")
+SCENE = "scene"  # a worker's request to draw a ViewScene
+CHARTS = ("stripe_figure", "error_figure")  # the 2D pictures a worker draws, by function name
 WIDTH_PX, HEIGHT_PX, DPI = 1024, 768, 100
 # Where the 3D view goes in the picture (px from the lower-left corner: left, bottom, width,
 # height): the title above it, the legend to its right, the caption below.
@@ -77,6 +80,7 @@ _VIEW_BOX_PX = (16, 40, 784, 660)
 _open3d_failure: str | None = None
 _sharing = False  # inside a one_worker block
 _shared: _Worker | None = None  # that block's worker, once started
+_let_go: list[_Worker] = []  # that block's workers told no more requests will come
 
 
 class RenderError(RuntimeError):
@@ -90,24 +94,108 @@ def open3d_unavailable_reason() -> str | None:
 
 def draw_scene(path: str | Path, scene: ViewScene, renderer: str) -> RendererName:
     """Draw ``scene`` into PNG ``path`` with the renderer chosen; return the one that drew it."""
-    global _open3d_failure
+    return draw_later(path, scene, renderer).result()
+
+
+def draw_later(path: str | Path, scene: ViewScene, renderer: str) -> Drawing:
+    """Start drawing ``scene`` into PNG ``path`` with the renderer chosen: by Open3D, the
+    picture is made by the worker (that of the open :func:`one_worker` block, else one of its
+    own) while this process goes on; by matplotlib, here and now. The picture is in place
+    once the Drawing's ``result()`` has returned the renderer that drew it."""
+    global _shared
     choice = _choice(renderer)
-    image = None
-    empty = len(scene.vertices_mm()) == 0
-    if not empty and (choice == "open3d" or (choice == "auto" and _open3d_failure is None)):
+
+    def here() -> RendererName:
+        return compose_picture(path, scene, None)
+
+    if not len(scene.vertices_mm()) or not (
+        choice == "open3d" or (choice == "auto" and _open3d_failure is None)
+    ):
+        return Drawing(path, here)
+    if _sharing:
+        _shared = _shared or _Worker()
+        worker, own = _shared, False
+    else:
+        worker, own = _Worker(), True
+    job = worker.submit(SCENE, scene.write, {})
+    return Drawing(path, here, (worker, job, "open3d"), must=choice == "open3d", own=own)
+
+
+def chart_later(path: str | Path, chart: str, **arguments: object) -> Drawing:
+    """Start drawing the 2D picture ``chart`` (a name of :data:`CHARTS`) of ``arguments``
+    into PNG ``path``: by the running worker of the open :func:`one_worker` block, which
+    has matplotlib loaded, else here and now. Arrays go to the worker as arrays, the rest as
+    JSON."""
+
+    def here() -> RendererName:
+        from stripescan.report import pictures
+
+        return getattr(pictures, chart)(path, **arguments)
+
+    if chart not in CHARTS:
+        raise ValueError(f"chart must be one of {CHARTS}, got {chart!r}")
+    if _shared is None:
+        return Drawing(path, here)
+    arrays = {key: value for key, value in arguments.items() if isinstance(value, np.ndarray)}
+    values = {key: value for key, value in arguments.items() if key not in arrays}
+    job = _shared.submit(chart, lambda file: np.savez(file, **arrays), values)
+    return Drawing(path, here, (_shared, job, "matplotlib"))
+
+
+class Drawing:
+    """A picture being drawn (see :func:`draw_later`): drawn ``here`` at once, or asked of a
+    worker as ``job`` (the worker, the picture's number, and the renderer its picture counts
+    as), and drawn here after all when the worker fails, unless it ``must`` be the worker's
+    (Open3D asked for by name). ``own``: the worker is the picture's alone."""
+
+    def __init__(
+        self,
+        path: str | Path,
+        here: Callable[[], RendererName],
+        job: tuple[_Worker, int, RendererName] | None = None,
+        *,
+        must: bool = False,
+        own: bool = False,
+    ) -> None:
+        self._path, self._here, self._job, self._must, self._own = Path(path), here, job, must, own
+        self._used = here() if job is None else None
+
+    def result(self) -> RendererName:
+        """The renderer that drew the picture, once it is in place; RenderError when the
+        worker had to draw it and failed."""
+        global _open3d_failure, _shared
+        if self._used is not None:
+            return self._used
+        worker, number, renderer = self._job
         try:
-            image = _render_open3d(scene)
+            picture = worker.picture(number)
         except RenderError as err:
             _open3d_failure = str(err)
-            if choice == "open3d":
+            if worker is _shared:
+                _shared = None
+            if self._must:
                 raise
             # "auto" tries Open3D no more after this, so this is said once per process.
             _log.warning("Open3D cannot render here (%s); drawing with matplotlib", err)
+            self._used = self._here()
+        else:
+            write_bytes_atomic(self._path, picture)
+            self._used = renderer
+        finally:
+            if self._own:
+                worker.close()
+        return self._used
+
+
+def compose_picture(path: str | Path, scene: ViewScene, image: np.ndarray | None) -> RendererName:
+    """Write PNG ``path``: ``scene``'s title, legend and caption round ``image``, its Open3D
+    picture for the view box, or with None round matplotlib's drawing of it; return which
+    drew the scene."""
     used: RendererName = "matplotlib" if image is None else "open3d"
     fig = new_figure(scene.title)
     left, bottom, width, height = _VIEW_BOX_PX
     box = (left / WIDTH_PX, bottom / HEIGHT_PX, width / WIDTH_PX, height / HEIGHT_PX)
-    if empty:
+    if len(scene.vertices_mm()) == 0:
         fig.text(box[0] + box[2] / 2, box[1] + box[3] / 2, scene.note, ha="center", fontsize=20)
     else:
         if image is None:
@@ -138,6 +226,11 @@ def draw_scene(path: str | Path, scene: ViewScene, renderer: str) -> RendererNam
     return used
 
 
+def open3d_view_size() -> tuple[int, int]:
+    """The (width, height) px of the Open3D picture a 3D picture's view box holds."""
+    return _VIEW_BOX_PX[2], _VIEW_BOX_PX[3]
+
+
 def _choice(renderer: str) -> str:
     """The renderer to use: ``renderer``, or for ``"auto"`` the environment's choice."""
     if renderer not in _CHOICES:
@@ -148,28 +241,6 @@ def _choice(renderer: str) -> str:
     if chosen not in _CHOICES:
         raise ValueError(f"{RENDERER_ENV} must be one of {_CHOICES}, got {chosen!r}")
     return chosen
-
-
-def _render_open3d(scene: ViewScene) -> np.ndarray:
-    """The (H, W, 3) uint8 Open3D picture of ``scene`` for the view box, made by the worker of
-    the open :func:`one_worker` block, else by a worker of its own; raises
-    :class:`RenderError` when the worker fails, dies or times out (it is stopped then)."""
-    global _shared
-    size = (_VIEW_BOX_PX[2], _VIEW_BOX_PX[3])
-    if not _sharing:
-        with _Worker() as worker:
-            image = worker.render(scene.worker_arrays(size))
-    else:
-        _shared = _shared or _Worker()
-        try:
-            image = _shared.render(scene.worker_arrays(size))
-        except RenderError:
-            _shared.close()
-            _shared = None
-            raise
-    if image.dtype != np.uint8 or image.shape != (size[1], size[0], 3):
-        raise RenderError(f"render worker wrote a {image.dtype} {image.shape} image")
-    return image
 
 
 @contextmanager
@@ -191,19 +262,33 @@ def one_worker(start_for: str | None = None) -> Iterator[None]:
             _shared = _Worker()
         yield
     finally:
-        if _shared is not None:
-            _shared.close()
+        for worker in [*_let_go, *([] if _shared is None else [_shared])]:
+            worker.close()
+        _let_go.clear()
         _sharing, _shared = False, None
+
+
+def let_worker_go() -> None:
+    """Tell the worker of the open :func:`one_worker` block that no more pictures will come:
+    it draws those asked for and ends, beside what this process does next, instead of at the
+    block's end. A picture asked for after this starts another worker."""
+    global _shared
+    if _shared is not None:
+        _shared.end_of_requests()
+        _let_go.append(_shared)
+        _shared = None
 
 
 class _Worker:
     """One render worker process (:mod:`stripescan.report.render_worker`), its scratch folder
-    (the scene and image files, its stderr, and the core file of a crash) and its pipes."""
+    (the scene files, the pictures, its stderr, and the core file of a crash) and its pipes.
+    Pictures are asked for in turn and answered in the same order."""
 
     def __init__(self) -> None:
         self._folder = tempfile.TemporaryDirectory(prefix="stripescan-render-")
         folder = Path(self._folder.name)
-        self._count = 0
+        self._asked = self._answered = 0
+        self._failure: str | None = None
         self._stderr = open(folder / "stderr.txt", "w+", encoding="utf-8", errors="replace")  # noqa: SIM115 - closed in close()
         # The worker imports this very copy of the package, so that both agree on the scene file.
         env = dict(os.environ)
@@ -216,44 +301,73 @@ class _Worker:
             stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,
             stderr=self._stderr,
-            text=True,
-            errors="replace",
+            bufsize=0,
         )
+        self._unread = b""  # what the worker answered beyond the answers taken
 
-    def __enter__(self) -> _Worker:
-        return self
-
-    def __exit__(self, *_: object) -> None:
-        self.close()
-
-    def render(self, arrays: dict[str, np.ndarray]) -> np.ndarray:
-        """The image the worker renders of the scene ``arrays``; RenderError when it fails,
-        dies or takes longer than :data:`WORKER_TIMEOUT_S`."""
-        self._count += 1
+    def submit(self, draw: str, write_arrays: Callable[[Path], None], values: dict) -> int:
+        """Ask for picture ``draw`` (:data:`SCENE` or a chart's name) of the arrays that
+        ``write_arrays`` writes to the file it is given and the JSON ``values``; returns its
+        number for :meth:`picture`."""
+        self._asked += 1
         folder = Path(self._folder.name)
-        scene_file = folder / f"scene-{self._count}.npz"
-        image_file = folder / f"image-{self._count}.npy"
-        np.savez(scene_file, **arrays)
-        request = json.dumps({"scene": str(scene_file), "image": str(image_file)})
+        arrays = folder / f"{self._asked}.npz"
+        write_arrays(arrays)
+        picture = str(folder / f"{self._asked}.png")
+        request = {"draw": draw, "arrays": str(arrays), "values": values, "picture": picture}
+        if self._failure is None:
+            try:
+                self._process.stdin.write(json.dumps(request).encode() + b"\n")
+            except OSError:
+                pass  # it has died: what it said is read when its answer is awaited
+        return self._asked
+
+    def end_of_requests(self) -> None:
+        """Close the worker's input: it ends once it has answered what it was asked."""
+        with suppress(OSError):
+            self._process.stdin.close()
+
+    def picture(self, job: int) -> bytes:
+        """The PNG bytes of picture ``job``, once the worker has drawn it and those asked for
+        before; RenderError when it fails, dies or takes longer than :data:`WORKER_TIMEOUT_S`
+        over any of them (it is stopped then, and answers nothing more)."""
+        while self._answered < job and self._failure is None:
+            answer = self._answer()
+            if answer is None:
+                self._failure = f"render worker timed out after {WORKER_TIMEOUT_S:g} s"
+                self.close(kill=True)
+            elif answer == b"ok":
+                self._answered += 1
+            else:
+                self._failure = self._ended()
+        if self._answered < job:
+            raise RenderError(self._failure)
+        folder = Path(self._folder.name)
+        picture = folder / f"{job}.png"
         try:
-            self._process.stdin.write(request + "\n")
-            self._process.stdin.flush()
-        except OSError:
-            pass  # it has died: what it said is read below
+            data = picture.read_bytes()
+        except OSError as err:
+            raise RenderError(f"render worker wrote no picture: {err}") from err
+        picture.unlink()
+        (folder / f"{job}.npz").unlink(missing_ok=True)
+        return data
+
+    def _answer(self) -> bytes | None:
+        """The worker's next answer line, b"" when it has ended, None when none came within
+        :data:`WORKER_TIMEOUT_S`. Read unbuffered, as answers pile up while the replay goes
+        on and a buffered reader would hold them where waiting on the pipe cannot see them."""
+        deadline = time.monotonic() + WORKER_TIMEOUT_S
         with selectors.DefaultSelector() as selector:
             selector.register(self._process.stdout, selectors.EVENT_READ)
-            if not selector.select(WORKER_TIMEOUT_S):
-                self.close(kill=True)
-                raise RenderError(f"render worker timed out after {WORKER_TIMEOUT_S:g} s")
-        if self._process.stdout.readline().strip() != "ok":
-            raise RenderError(self._ended())
-        try:
-            image = np.load(image_file, allow_pickle=False)
-        except (OSError, ValueError) as err:
-            raise RenderError(f"render worker wrote no readable image: {err}") from err
-        scene_file.unlink()
-        image_file.unlink()
-        return image
+            while b"\n" not in self._unread:
+                if not selector.select(max(0.0, deadline - time.monotonic())):
+                    return None
+                chunk = os.read(self._process.stdout.fileno(), 4096)
+                if not chunk:
+                    return b""
+                self._unread += chunk
+        line, _, self._unread = self._unread.partition(b"\n")
+        return line.strip()
 
     def _ended(self) -> str:
         """How the worker ended, with the last line it wrote to stderr."""
@@ -275,7 +389,8 @@ class _Worker:
 
     def close(self, *, kill: bool = False) -> None:
         """Stop the worker (at the end of its input; killed if it does not end at once, or
-        with ``kill``) and remove its folder."""
+        with ``kill``) and remove its folder; pictures not yet answered are not drawn."""
+        self._failure = self._failure or "render worker stopped before it answered"
         if kill:
             self._process.kill()
         if self._process.poll() is None:

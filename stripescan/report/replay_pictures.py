@@ -12,6 +12,7 @@ import numpy as np
 
 from stripescan.drivers.session.session_format import ALL_LASERS, AMBIENT_LASER
 from stripescan.report import pictures
+from stripescan.report.renderers import Drawing, chart_later, draw_later, let_worker_go
 from stripescan.triangulation.lasers_together import told_apart
 from stripescan.triangulation.rig_stripes import RigStripes
 from stripescan.triangulation.stripes import REJECT_NAMES
@@ -21,68 +22,88 @@ if TYPE_CHECKING:
     from stripescan.config.replay_config import ReplayConfig
     from stripescan.drivers.session import FrameRecord, SessionReader
     from stripescan.modeling.cad import CadModel
+    from stripescan.report.view_scene import ViewScene
     from stripescan.triangulation.voxels import Voxels
     from stripescan.workflows.obstacle_models import Modelling
 
 
-def draw_replay_pictures(
-    folder: Path,
-    reader: SessionReader,
-    rig: RigCalibration,
-    config: ReplayConfig,
-    voxels: Voxels,
-    modelling: Modelling,
-    cad: CadModel | None,
-    progress: Callable[[int, int], None] | None,
-) -> dict[str, str]:
-    """Every picture of the report; returns file name → the renderer that drew it."""
-    renderer = config.pictures.renderer
-    if renderer == "none":
-        return {}
-    voxel_mm = config.triangulation.lattice.voxel_mm
-    cad_geometry = np.zeros((0, 3)) if cad is None else (cad.vertices_mm, cad.triangles)
-    made = [run for run in modelling.runs if run.model is not None]
-    jobs: dict[str, Callable[[Path], str]] = {
-        "voxels.png": lambda path: pictures.voxels_figure(
-            path, voxels.centres_mm, cad_geometry, voxel_mm, renderer=renderer
-        ),
-        "obstacles.png": lambda path: pictures.obstacles_figure(
-            path,
-            voxels.centres_mm[modelling.obstacle],
-            modelling.obstacle_clusters(),
-            voxel_mm=voxel_mm,
-            renderer=renderer,
-        ),
-    }
-    for run in made:
-        model = run.model
-        jobs[f"model-{run.n_nodes}.png"] = lambda path, m=model: pictures.model_figure(
-            path, m.nodes_mm, m.edges, m.triangles, m.cluster, renderer=renderer
-        )
-    example = example_stripe(reader, rig, config)
-    if example is not None:
-        jobs["stripe.png"] = lambda path: pictures.stripe_figure(path, **example)
-    if made:
-        measures = {
-            "paper's measure": "paper",
-            "point to mesh": "strict",
-            "quantisation": "quantisation",
-        }
-        errors = {
-            label: (
-                [getattr(run.model.error, f"{key}_mean_mm") for run in made],
-                [getattr(run.model.error, f"{key}_std_mm") for run in made],
+class ReplayPictures:
+    """The pictures of a replay's report, into ``folder``, each started as soon as what it
+    shows is known (:func:`renderers.draw_later`, :func:`renderers.chart_later`): the stripe
+    picture of ``reader``'s session and the voxels after the triangulation, the objects,
+    models and errors after the modelling, so that with a render worker they are drawn while
+    the replay goes on. With ``config.pictures.renderer`` "none", there are none."""
+
+    def __init__(
+        self, folder: Path, config: ReplayConfig, reader: SessionReader, rig: RigCalibration
+    ) -> None:
+        self.folder, self.config = folder, config
+        self.wanted = config.pictures.renderer != "none"
+        self._session = reader, rig
+        self._drawings: dict[str, Drawing] = {}
+
+    def voxels(self, voxels: Voxels, cad: CadModel | None) -> None:
+        """Start ``stripe.png`` (after the triangulation, whose stripe extraction it repeats
+        on one frame, so that the triangulation's time holds the extraction's start-up) and
+        ``voxels.png``: the measured voxels over the CAD's."""
+        example = example_stripe(*self._session, self.config) if self.wanted else None
+        if example is not None:
+            self._drawings["stripe.png"] = chart_later(
+                self.folder / "stripe.png", "stripe_figure", **example
             )
-            for label, key in measures.items()
-        }
-        nodes = [run.n_nodes for run in made]  # as asked, like the paper's table
-        jobs["errors.png"] = lambda path: pictures.error_figure(path, nodes, errors)
-    shown = {}
-    for done, (name, draw) in enumerate(jobs.items(), start=1):
-        shown[name] = draw(folder / name)
-        if progress is not None:
-            progress(done, len(jobs))
-    return shown
+        cad_geometry = np.zeros((0, 3)) if cad is None else (cad.vertices_mm, cad.triangles)
+        scene = pictures.voxels_scene(voxels.centres_mm, cad_geometry, self._voxel_mm)
+        self._start("voxels.png", scene)
+
+    def models(self, voxels: Voxels, modelling: Modelling) -> None:
+        """Start ``obstacles.png``, each model's ``model-N.png`` and ``errors.png``."""
+        centres = voxels.centres_mm[modelling.obstacle]
+        clusters = modelling.obstacle_clusters()
+        scene = pictures.obstacles_scene(centres, clusters, voxel_mm=self._voxel_mm)
+        self._start("obstacles.png", scene)
+        made = [run for run in modelling.runs if run.model is not None]
+        for run in made:
+            m = run.model
+            scene = pictures.model_scene(m.nodes_mm, m.edges, m.triangles, m.cluster)
+            self._start(f"model-{run.n_nodes}.png", scene)
+        if made and self.wanted:
+            measures = {
+                "paper's measure": "paper",
+                "point to mesh": "strict",
+                "quantisation": "quantisation",
+            }
+            errors = {
+                label: (
+                    [float(getattr(run.model.error, f"{key}_mean_mm")) for run in made],
+                    [float(getattr(run.model.error, f"{key}_std_mm")) for run in made],
+                )
+                for label, key in measures.items()
+            }
+            nodes = [int(run.n_nodes) for run in made]  # as asked, like the paper's table
+            self._drawings["errors.png"] = chart_later(
+                self.folder / "errors.png", "error_figure", node_counts=nodes, errors_mm=errors
+            )
+        let_worker_go()  # the last picture: the worker may end once they are drawn
+
+    def finish(self, progress: Callable[[int, int], None] | None) -> dict[str, str]:
+        """Wait for every picture; returns each one's file name → the renderer that drew it,
+        in the order of the report (the 3D pictures first)."""
+        shown = {}
+        for done, (name, drawing) in enumerate(self._drawings.items(), start=1):
+            shown[name] = drawing.result()
+            if progress is not None:
+                progress(done, len(self._drawings))
+        flat = ("stripe.png", "errors.png")
+        return {name: shown[name] for name in sorted(shown, key=lambda name: name in flat)}
+
+    @property
+    def _voxel_mm(self) -> float:
+        return self.config.triangulation.lattice.voxel_mm
+
+    def _start(self, name: str, scene: ViewScene) -> None:
+        if self.wanted:
+            renderer = self.config.pictures.renderer
+            self._drawings[name] = draw_later(self.folder / name, scene, renderer)
 
 
 def example_stripe(reader: SessionReader, rig: RigCalibration, config: ReplayConfig) -> dict | None:

@@ -4,7 +4,8 @@ and the plain arrays the Open3D worker draws it from."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
+from pathlib import Path
 
 import numpy as np
 
@@ -114,6 +115,21 @@ class ViewScene:
         pad = np.maximum(0.0, 1.0 - (high - low)) / 2
         return low - pad, high + pad
 
+    def write(self, path: str | Path) -> None:
+        """Write the scene as an ``np.savez`` file of plain arrays (no pickles)."""
+        arrays = {name: getattr(self, name) for name in _ARRAYS}
+        legend = np.array(self.legend, dtype=str).reshape(-1, 2)
+        text = {"title": np.array(self.title), "note": np.array(self.note), "legend": legend}
+        np.savez(path, **text, **arrays)
+
+    @classmethod
+    def read(cls, path: str | Path) -> ViewScene:
+        """The scene :meth:`write` wrote to ``path``."""
+        with np.load(path, allow_pickle=False) as data:
+            legend = [(str(colour), str(label)) for colour, label in data["legend"]]
+            arrays = {name: data[name] for name in _ARRAYS}
+            return cls(str(data["title"]), legend, str(data["note"]), **arrays)
+
     def worker_arrays(self, size_px: tuple[int, int]) -> dict[str, np.ndarray]:
         """The scene file for :mod:`stripescan.report.render_worker`, to fill ``size_px`` (w, h)."""
         low, high = self.bounds_mm()
@@ -146,6 +162,9 @@ class ViewScene:
             worker.LINE_WIDTH_PX: np.array(LINE_WIDTH_PX),
             worker.POINT_SIZE_PX: np.array(POINT_SIZE_PX),
         }
+
+
+_ARRAYS = tuple(f.name for f in fields(ViewScene) if f.name not in ("title", "legend", "note"))
 
 
 def shaded(rgb: np.ndarray, normals: np.ndarray) -> np.ndarray:

@@ -39,7 +39,7 @@ from stripescan.config.replay_config import ReplayConfig
 from stripescan.drivers.session import SessionReader
 from stripescan.report.interactive_report import write_interactive_report
 from stripescan.report.renderers import one_worker
-from stripescan.report.replay_pictures import draw_replay_pictures
+from stripescan.report.replay_pictures import ReplayPictures
 from stripescan.report.replay_report import error_table, replay_report, report_markdown
 from stripescan.report.rerun_log import REPLAY_RERUN_FILE, RerunLog, RerunTarget
 from stripescan.triangulation.ply import write_points_ply
@@ -108,13 +108,16 @@ def replay(
     cad = None if scene is None else load_cad(scene)
     problems: list[str] = [f"session: {warning}" for warning in reader.warnings]
 
-    # The pictures' worker starts now, so that Open3D loads beside the computing.
-    with one_worker(config.pictures.renderer):
+    # The pictures' worker starts now, so that Open3D loads beside the computing, and each
+    # 3D picture is drawn by it as soon as what it shows is known.
+    with one_worker(config.pictures.renderer), staged_output(out, fingerprint) as folder:
+        pictures = ReplayPictures(folder, config, reader, rig)
         if triangulation is None:
             triangulation = triangulate_session(
                 reader, config.triangulation, rig=rig, progress=progress("sweeps")
             )
         voxels = triangulation.grid.voxels(min_hits=config.voxels.min_hits)
+        pictures.voxels(voxels, cad)
         log(_triangulation_line(triangulation, voxels))
         problems += [
             f"frame {gap.seq} ({gap.file}) skipped: {gap.reason}" for gap in triangulation.gaps
@@ -133,39 +136,37 @@ def replay(
             free_space=free_space,
             progress=progress("models"),
         )
+        pictures.models(voxels, modelling)
         log(_modelling_line(modelling, scene))
         problems += modelling.problems
 
-        with staged_output(out, fingerprint) as folder:
-            started = time.perf_counter()
-            files = write_clouds(folder, triangulation, voxels, free_space)
-            files.update(_write_obstacles(folder, voxels, modelling))
-            files["models"] = write_models(folder, modelling)
-            written = time.perf_counter() - started
-            started = time.perf_counter()
-            shown = draw_replay_pictures(
-                folder, reader, rig, config, voxels, modelling, cad, progress("pictures")
+        started = time.perf_counter()
+        files = write_clouds(folder, triangulation, voxels, free_space)
+        files.update(_write_obstacles(folder, voxels, modelling))
+        files["models"] = write_models(folder, modelling)
+        written = time.perf_counter() - started
+        started = time.perf_counter()
+        if pictures.wanted:
+            # Written while the worker finishes the 3D pictures.
+            title = f"{session.name}: voxels, objects and model"
+            files["interactive"] = write_interactive_report(
+                folder, title, voxels, modelling, error_table(modelling)
             )
-            if config.pictures.renderer != "none":
-                title = f"{session.name}: voxels, objects and model"
-                files["interactive"] = write_interactive_report(
-                    folder, title, voxels, modelling, error_table(modelling)
-                )
-            drawn = time.perf_counter() - started
-            if rerun is not None:
-                files.update(
-                    _log_rerun(folder, rerun, reader, rig, triangulation, modelling, voxel_mm)
-                )
-            report = replay_report(
-                reader, fingerprint, config, scene, triangulation, voxels, modelling, problems
-            )
-            report["files"] = files
-            report["pictures"] = shown
-            report["stages"]["free_space"] = {"seconds": carved}
-            report["stages"]["output"] = {"seconds": written}
-            report["stages"]["pictures"] = {"seconds": drawn}
-            write_yaml(folder / REPORT_YAML, report)
-            write_text_atomic(folder / REPORT_MD, report_markdown(report, modelling))
+        shown = pictures.finish(progress("pictures"))
+        drawn = time.perf_counter() - started
+        if rerun is not None:
+            files.update(_log_rerun(folder, rerun, reader, rig, triangulation, modelling, voxel_mm))
+        report = replay_report(
+            reader, fingerprint, config, scene, triangulation, voxels, modelling, problems
+        )
+        report["files"] = files
+        report["pictures"] = shown
+        report["stages"]["free_space"] = {"seconds": carved}
+        report["stages"]["output"] = {"seconds": written}
+        # What the pictures took beyond the drawing done beside the computing.
+        report["stages"]["pictures"] = {"seconds": drawn}
+        write_yaml(folder / REPORT_YAML, report)
+        write_text_atomic(folder / REPORT_MD, report_markdown(report, modelling))
     log(f"wrote {out} ({len(shown)} pictures, {REPORT_YAML}, {REPORT_MD})")
     return ReplayResult(out, plain(report), tuple(problems))
 
