@@ -37,7 +37,7 @@ MODULES = (
 # one, is printed beside it.
 SUMMARY = (
     (
-        "stripe extraction, gaussian, 640×480 (ms/frame; baseline per-row CoM)",
+        "stripe extraction, gaussian, 640×480, one core (frames/s; baseline Horus-style CoM)",
         "stripes_gaussian_640x480",
     ),
     ("stripe RMS error, gaussian, SNR 40 (px)", "stripes_synthetic_snr40_gaussian_rms"),

@@ -1,9 +1,12 @@
 """Stripe extraction: speed on 640x480 frames on one core, and accuracy per method.
 
 Speed: each method on the bundled Fig. 10 session's laser frames (laser and ambient frame in,
-Stripe out), with the process pinned to one CPU and OpenCV on one thread. The baseline is the
-per-row loop common in open-source scanners (FabScan, Horus): for each row, threshold the
-difference and take the centre of mass of the pixels above it, in Python, on the same frames.
+Stripe out), with the process pinned to one CPU and OpenCV on one thread, in frames per second
+(the median of three passes over every frame). The baseline is the strongest fair version of
+the open-source scanners' extractor, written the way Horus (Ciclop) does it, vectorised as it
+is: the difference, ``THRESH_TOZERO`` at our own floor (``min_peak_dn``), each row masked to
+±``window_px`` round its brightest pixel, and the centre of mass of what is left, on the same
+frames. It validates nothing (no noise threshold, width, ambiguity, clipping or segment test).
 
 Accuracy: against the simulator's true centres on the same session (rows with exactly one true
 centre: RMS and bias over centres within 1 px of it, the valid fraction, and the centres more
@@ -41,19 +44,23 @@ from tests.helpers.stripe_scores import (
 from tests.helpers.synthetic_stripes import sweep_frames
 
 SNRS = (100.0, 40.0, 15.0)  # peak signal over noise: low, moderate, high noise
-BASELINE_FRAMES = 24  # the Python loop is slow; a share of the frames gives its time
-BASELINE_THRESHOLD_DN = 8.0  # the extractor's own floor, min_peak_dn
+BASELINE_THRESHOLD_DN = StripeSettings().min_peak_dn  # the extractor's own floor
+BASELINE_WINDOW_PX = StripeSettings().window_px  # and its com window
 
 
-def _row_loop_com(laser: np.ndarray, ambient: np.ndarray) -> np.ndarray:
-    """The baseline: per row, the centre of mass (px) of the difference above a threshold."""
+def _horus_com(laser: np.ndarray, ambient: np.ndarray) -> np.ndarray:
+    """The baseline: per row, the centre of mass (px) of the thresholded difference within
+    ±BASELINE_WINDOW_PX of the row's brightest pixel; nan on a row with nothing above it."""
     difference = cv2.subtract(laser, ambient)
-    centres = np.full(difference.shape[0], np.nan)
-    for v, row in enumerate(difference):
-        bright = np.flatnonzero(row > BASELINE_THRESHOLD_DN)
-        if bright.size:
-            weights = row[bright].astype(np.float64)
-            centres[v] = weights @ bright / weights.sum()
+    _, lit = cv2.threshold(difference, BASELINE_THRESHOLD_DN, 255, cv2.THRESH_TOZERO)
+    columns = np.arange(lit.shape[1], dtype=np.float32)
+    peak = lit.argmax(axis=1)
+    window = np.abs(columns[None, :] - peak[:, None]) <= BASELINE_WINDOW_PX
+    weights = np.where(window, lit, 0).astype(np.float32)
+    total = weights.sum(axis=1)
+    centres = np.full(len(total), np.nan)
+    seen = total > 0
+    centres[seen] = (weights[seen] @ columns) / total[seen]
     return centres
 
 
@@ -73,32 +80,34 @@ def _one_core() -> Iterator[None]:
             os.sched_setaffinity(0, cpus)
 
 
-def _ms_per_frame(extract: Callable[[np.ndarray, np.ndarray], object], pairs: list) -> float:
-    """The median of three passes over the frames, in ms per frame."""
+def _frames_per_s(extract: Callable[[np.ndarray, np.ndarray], object], pairs: list) -> float:
+    """Frames per second: the median of three passes over the frames."""
     extract(*pairs[0][:2])  # warm-up: caches, lazily built kernels
     passes = []
     for _ in range(3):
         started = time.perf_counter()
         for laser, ambient, _truth in pairs:
             extract(laser, ambient)
-        passes.append((time.perf_counter() - started) / len(pairs))
-    return 1000 * float(np.median(passes))
+        passes.append(len(pairs) / (time.perf_counter() - started))
+    return float(np.median(passes))
 
 
 def _speed(pairs: list) -> list[Figure]:
     with _one_core():
-        baseline = _ms_per_frame(_row_loop_com, pairs[:BASELINE_FRAMES])
-        return [
+        baseline = _frames_per_s(_horus_com, pairs)
+        figures = [
             Figure(
                 f"stripes_{method}_640x480",
-                _ms_per_frame(
+                _frames_per_s(
                     partial(extract_stripe, settings=StripeSettings(method=method)), pairs
                 ),
-                "ms/frame",
+                "frames/s",
                 baseline,
+                higher_is_better=True,
             )
             for method in METHODS
         ]
+    return [*figures, Figure("stripes_horus_style_640x480", baseline, "frames/s")]
 
 
 def _fixture_accuracy(pairs: list) -> list[Figure]:

@@ -3,8 +3,8 @@
 MDP (Modular toolkit for Data Processing, PyPI name "MDP") needs numpy < 1.24, older than this
 project's, so it runs in a venv of its own, build/mdp-venv, made with pip from PyPI the first
 time it is needed and reused afterwards. A subprocess of that venv runs this very file as a
-script on arrays passed in .npy files; that part imports nothing but the standard library,
-numpy and mdp.
+script on arrays passed in .npy files, timing a pass whenever it is asked; that part imports
+nothing but the standard library, numpy and mdp.
 """
 
 from __future__ import annotations
@@ -58,35 +58,72 @@ def mdp_python() -> Path:
     return python
 
 
-def time_mdp(
-    points: np.ndarray,
-    start: np.ndarray,
-    grow: np.ndarray,
-    timed: np.ndarray,
-    parameters: dict[str, float],
-) -> tuple[float, int]:
-    """Time MDP's GNG: start at ``points[start]``, train on ``points[grow]``, then time training
-    on ``points[timed[k]]`` for each row k in turn.
+class MdpGng:
+    """MDP's GNG in a process of its own, timed pass by pass, so that its passes can take
+    turns with another's on the same machine state. Started on ``points[start]`` and trained
+    on ``points[grow]``; :meth:`time_pass` k then times training on ``points[timed[k]]``.
 
     ``points`` (N, D) mm; ``start`` (2,), ``grow`` (G,) and ``timed`` (passes, M) point
-    indices; ``parameters`` the keyword arguments of ``GrowingNeuralGasNode``. Returns the
-    median pass in signals per second and the node count at the end.
+    indices; ``parameters`` the keyword arguments of ``GrowingNeuralGasNode``. Use as a
+    context manager.
     """
-    python = mdp_python()
-    with tempfile.TemporaryDirectory() as folder:
-        work = Path(folder)
+
+    def __init__(
+        self,
+        points: np.ndarray,
+        start: np.ndarray,
+        grow: np.ndarray,
+        timed: np.ndarray,
+        parameters: dict[str, float],
+    ) -> None:
+        python = mdp_python()
+        self._folder = tempfile.TemporaryDirectory()
+        work = Path(self._folder.name)
         np.save(work / "points.npy", points)
         np.save(work / "start.npy", start)
         np.save(work / "grow.npy", grow)
         np.save(work / "timed.npy", timed)
         (work / "parameters.json").write_text(json.dumps(parameters))
-        _run([str(python), str(Path(__file__).resolve()), str(work)], _RUN_TIMEOUT_S)
-        result = json.loads((work / "result.json").read_text())
-    return result["signals_per_s"], result["nodes"]
+        self._process = subprocess.Popen(
+            [str(python), str(Path(__file__).resolve()), str(work)],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        self.nodes = int(self._answer())  # once grown
+
+    def __enter__(self) -> MdpGng:
+        return self
+
+    def __exit__(self, *_: object) -> None:
+        self._process.stdin.close()
+        try:
+            self._process.wait(timeout=_RUN_TIMEOUT_S)
+        except subprocess.TimeoutExpired:
+            self._process.kill()
+            self._process.wait()
+        self._process.stdout.close()
+        self._process.stderr.close()
+        self._folder.cleanup()
+
+    def time_pass(self, k: int) -> float:
+        """Signals per second of MDP's training on row ``k`` of ``timed``."""
+        self._process.stdin.write(f"{k}\n")
+        self._process.stdin.flush()
+        return float(self._answer())
+
+    def _answer(self) -> str:
+        line = self._process.stdout.readline()
+        if not line:
+            said = self._process.stderr.read().strip().splitlines()
+            raise MdpUnavailable(f"MDP's process ended: {said[-1:]}")
+        return line
 
 
-def _train(work: Path) -> None:
-    """In MDP's venv: train as :func:`time_mdp` describes and write result.json to ``work``."""
+def _serve(work: Path) -> None:
+    """In MDP's venv: grow as :class:`MdpGng` describes, print the node count, then for each
+    pass number read from stdin, train on that pass's signals and print signals per second."""
     import mdp  # only MDP's venv has it
 
     points = np.load(work / "points.npy")
@@ -95,15 +132,14 @@ def _train(work: Path) -> None:
     parameters = json.loads((work / "parameters.json").read_text())
     node = mdp.nodes.GrowingNeuralGasNode(start_poss=start, **parameters)
     node.train(points[np.load(work / "grow.npy")])
-    rates = []
-    for indices in np.load(work / "timed.npy"):
-        signals = points[indices]
+    timed = np.load(work / "timed.npy")
+    print(len(node.graph.nodes), flush=True)
+    for line in sys.stdin:
+        signals = points[timed[int(line)]]
         started = time.perf_counter()
         node.train(signals)
-        rates.append(len(signals) / (time.perf_counter() - started))
-    result = {"signals_per_s": float(np.median(rates)), "nodes": len(node.graph.nodes)}
-    (work / "result.json").write_text(json.dumps(result))
+        print(len(signals) / (time.perf_counter() - started), flush=True)
 
 
 if __name__ == "__main__":
-    _train(Path(sys.argv[1]))
+    _serve(Path(sys.argv[1]))
