@@ -111,7 +111,7 @@ def _headline(points: np.ndarray) -> list[Figure]:
         "eps_b": gng.epsilon_b,
         "eps_n": gng.epsilon_n,
         "max_age": gng.age_max,
-        "insertion_interval": MDP_GROW_LAMBDA,
+        "lambda_": MDP_GROW_LAMBDA,
         "alpha": gng.alpha,
         "d": 1.0 - gng.beta,  # MDP multiplies the errors by d after every signal
         "max_nodes": PAPER_NODES,
