@@ -3,11 +3,10 @@ process and on a LocalCluster of this machine's cores, side by side (the ratio i
 speed-up); the cost of the cluster itself — its start-up, and the time a trivial task takes
 through it; and the Fig. 10 session's triangulation serial and in chunks.
 
-Each side runs the batch once to warm up and then three times, and the median of those is
-compared, leaving out the imports and numba compilation each process does once; the first
-batch on new workers, which has them (as every `stripescan replay` on a local cluster does),
-is a figure of its own. Without the
-cluster extra there is nothing to measure.
+Each side runs the batch once and then three times more, and the median of those three is
+compared. The first batch on new workers is a figure of its own, as every `stripescan replay`
+on a local cluster runs one; the workers' warm-up (``batch_replay.warm_up``) is in the
+cluster's start-up. Without the cluster extra there is nothing to measure.
 """
 
 from __future__ import annotations

@@ -182,6 +182,22 @@ def test_a_worker_killed_mid_batch_is_survived(sessions, serial, client, tmp_pat
     client.wait_for_workers(2, timeout=60)  # the nanny starts the killed worker again
 
 
+def _ready() -> tuple[bool, int, bool]:
+    """On a worker: the replay's modules imported, OpenCV's threads, Dask's profiler on."""
+    import cv2
+    import dask
+
+    enabled = dask.config.get("distributed.worker.profile.enabled")
+    return "stripescan.workflows.replay" in sys.modules, cv2.getNumThreads(), enabled
+
+
+def test_every_worker_is_made_ready_to_replay_as_it_joins(client):
+    """The warm-up runs on each worker as it joins, the one the nanny started again after
+    the kill above too; the profiler that would sample every task is off."""
+    client.wait_for_workers(2, timeout=60)
+    assert set(client.run(_ready).values()) == {(True, 1, False)}
+
+
 def test_the_local_cluster_listens_on_loopback_only(client):
     """Whoever reaches a scheduler can run code on its workers."""
     addresses = [client.scheduler.address, *client.scheduler_info()["workers"]]

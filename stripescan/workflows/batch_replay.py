@@ -105,6 +105,7 @@ def cluster_client(scheduler: str | None = None, workers: int | None = None) -> 
     ``LocalCluster`` of ``workers`` worker processes on this machine (default one per core),
     which is closed when the block ends. ValueError when the scheduler cannot be reached, or
     when both are given (a scheduler's workers are its own)."""
+    import dask
     from distributed import Client, LocalCluster
 
     if scheduler is not None:
@@ -115,6 +116,7 @@ def cluster_client(scheduler: str | None = None, workers: int | None = None) -> 
         except OSError as error:
             raise ValueError(f"cannot reach the Dask scheduler at {scheduler}: {error}") from None
         with client:
+            _register_warm_up(client)
             yield client
         return
     if workers is not None and workers < 1:
@@ -123,8 +125,11 @@ def cluster_client(scheduler: str | None = None, workers: int | None = None) -> 
     # A task's error comes back in its session's outcome; the workers' log would say it twice.
     # Whoever reaches a scheduler can run code on its workers: the local one listens on the
     # loopback interface only.
+    # Dask's profiler samples each running task's stack every 10 ms, which a replay, all CPU
+    # and most of it Python, pays for (about 8 % of its time); no one reads that profile.
     try:
         with (
+            dask.config.set({"distributed.worker.profile.enabled": False}),
             LocalCluster(
                 n_workers=(os.cpu_count() or 1) if workers is None else workers,
                 threads_per_worker=1,
@@ -135,9 +140,47 @@ def cluster_client(scheduler: str | None = None, workers: int | None = None) -> 
             ) as cluster,
             Client(cluster) as client,
         ):
+            _register_warm_up(client)
             yield client
     finally:
         _stop_resource_tracker()
+
+
+def warm_up() -> None:
+    """Make this process ready to replay: OpenCV on one thread (a worker is one core's), the
+    replay's modules imported, and numba's compiled kernels loaded from their cache by a
+    first call of each on a few pixels and points: what the first session on a new worker
+    would otherwise pay for (about 2 s)."""
+    import cv2
+    import numpy as np
+
+    from stripescan.modeling.gng import GrowingNeuralGas
+    from stripescan.triangulation.free_space import FreeSpace
+    from stripescan.triangulation.stripes import extract_stripe
+    from stripescan.triangulation.voxels import Lattice
+
+    cv2.setNumThreads(1)
+    frame = np.zeros((24, 32), np.uint8)
+    frame[:, 14:19] = (40, 120, 200, 120, 40)
+    extract_stripe(frame, np.zeros_like(frame))
+    rng = np.random.default_rng(0)
+    points = rng.uniform(0.0, 100.0, (64, 3))
+    GrowingNeuralGas(4, n_signals=200, random_state=0).fit(points)
+    FreeSpace.carve(np.zeros((4, 3)), points[:4], Lattice())
+
+
+def _register_warm_up(client: Client) -> None:
+    """Run :func:`warm_up` on every worker of ``client``'s cluster as it joins, those there
+    now included (a Dask worker plugin: once per worker process)."""
+    from distributed import WorkerPlugin
+
+    class WarmUp(WorkerPlugin):
+        name = "stripescan-warm-up"
+
+        def setup(self, worker: object) -> None:
+            warm_up()
+
+    client.register_plugin(WarmUp())
 
 
 def _stop_resource_tracker() -> None:
