@@ -46,7 +46,9 @@ class ReplayPictures:
         """Start ``stripe.png`` (after the triangulation, whose stripe extraction it repeats
         on one frame, so that the triangulation's time holds the extraction's start-up) and
         ``voxels.png``: the measured voxels over the CAD's."""
-        example = example_stripe(*self._session, self.config) if self.wanted else None
+        if not self.wanted:
+            return
+        example = example_stripe(*self._session, self.config)
         if example is not None:
             self._drawings["stripe.png"] = chart_later(
                 self.folder / "stripe.png", "stripe_figure", **example
@@ -57,6 +59,8 @@ class ReplayPictures:
 
     def models(self, voxels: Voxels, modelling: Modelling) -> None:
         """Start ``obstacles.png``, each model's ``model-N.png`` and ``errors.png``."""
+        if not self.wanted:
+            return
         centres = voxels.centres_mm[modelling.obstacle]
         clusters = modelling.obstacle_clusters()
         scene = pictures.obstacles_scene(centres, clusters, voxel_mm=self._voxel_mm)
@@ -66,7 +70,7 @@ class ReplayPictures:
             m = run.model
             scene = pictures.model_scene(m.nodes_mm, m.edges, m.triangles, m.cluster)
             self._start(f"model-{run.n_nodes}.png", scene)
-        if made and self.wanted:
+        if made:
             measures = {
                 "paper's measure": "paper",
                 "point to mesh": "strict",
@@ -101,9 +105,8 @@ class ReplayPictures:
         return self.config.triangulation.lattice.voxel_mm
 
     def _start(self, name: str, scene: ViewScene) -> None:
-        if self.wanted:
-            renderer = self.config.pictures.renderer
-            self._drawings[name] = draw_later(self.folder / name, scene, renderer)
+        renderer = self.config.pictures.renderer
+        self._drawings[name] = draw_later(self.folder / name, scene, renderer)
 
 
 def example_stripe(reader: SessionReader, rig: RigCalibration, config: ReplayConfig) -> dict | None:
