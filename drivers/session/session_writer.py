@@ -117,7 +117,6 @@ class SessionWriter:
             self._info["metadata"] = dict(metadata)
         if source is not None:
             self._info["source"] = _source_entry(source)
-        self._set_version(self._info["format_version"])
         self._start_counting(())
         # Fail on unrepresentable metadata before anything is on disk.
         session_text = _dump_yaml(self._info, self.path / SESSION_YAML)
@@ -125,11 +124,15 @@ class SessionWriter:
         self._create(session_text, calibration)
         self._csv = _open_rows(self.path / FRAMES_CSV)
 
-    def _set_version(self, version: int) -> None:
-        """What a session of format ``version`` holds: the frames.csv columns, the laser
-        values a frame may carry."""
-        self._version = version
-        self._realtime = "t_realtime_ns" in frames_columns(version)
+    @property
+    def _version(self) -> int:
+        """The session's format version, which says what its frames may hold."""
+        return self._info["format_version"]
+
+    @property
+    def _realtime(self) -> bool:
+        """Whether the session's frames may carry a CLOCK_REALTIME stamp."""
+        return "t_realtime_ns" in frames_columns(self._version)
 
     def _create(self, session_text: str, calibration: Callable[[Path], object] | None) -> None:
         """Build the session's first files in a staging folder beside it and rename that into
@@ -139,7 +142,7 @@ class SessionWriter:
         staging = staging_folder(self.path)
         try:
             with open(staging / FRAMES_CSV, "x", encoding="utf-8", newline="") as csv:
-                header = ",".join(frames_columns(self._info["format_version"]))
+                header = ",".join(frames_columns(self._version))
                 csv.write(header + "\n")
                 csv.flush()
                 os.fsync(csv.fileno())
@@ -184,7 +187,6 @@ class SessionWriter:
         writer.path = reader.path
         writer._cameras = {camera.id: camera for camera in reader.cameras}
         writer._lasers = reader.lasers
-        writer._set_version(reader.info["format_version"])
         writer._info = dict(reader.info)
         writer._info["status"] = "recording"
         stamp = datetime.datetime.now(datetime.UTC).isoformat(timespec="milliseconds")

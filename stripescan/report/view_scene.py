@@ -131,7 +131,8 @@ class ViewScene:
             return cls(str(data["title"]), legend, str(data["note"]), **arrays)
 
     def worker_arrays(self, size_px: tuple[int, int]) -> dict[str, np.ndarray]:
-        """The scene file for :mod:`stripescan.report.render_worker`, to fill ``size_px`` (w, h)."""
+        """The arrays :func:`stripescan.report.render_worker.render` draws the scene from, to
+        fill ``size_px`` (w, h)."""
         low, high = self.bounds_mm()
         centre = (low + high) / 2
         forward = -VIEW_DIR
