@@ -134,7 +134,8 @@ def example_stripe(reader: SessionReader, rig: RigCalibration, config: ReplayCon
         ]
     except ValueError:
         return None
-    image, background = views[0][1], views[0][2]
+    mine = [c for c, *_ in views].index(camera)
+    _, image, background = views[mine]
     if frame.laser == ALL_LASERS:
         per_view, _ = told_apart(
             stripes.only(reader.lasers),
@@ -143,7 +144,7 @@ def example_stripe(reader: SessionReader, rig: RigCalibration, config: ReplayCon
             angle_tolerance_deg=settings.angle_tolerance_deg,
             range_tolerance_mm=settings.range_tolerance_mm,
         )
-        shown = per_view[[c for c, *_ in views].index(camera)]
+        shown = per_view[mine]
         lit, read_as = "all lasers", reader.lasers[0]  # lit together, they share an intensity
     else:
         shown = [stripes.extract(image, background, camera, frame.laser)]
