@@ -1,6 +1,7 @@
-"""Compiled per-line kernels of the stripe extractor (``triangulation.stripes``): the width,
-clipped core, ambiguity test and centre fit of each scan line, and the tracing of the stripe
-along its lines.
+"""Compiled kernels of the stripe extractor (``triangulation.stripes``): the background
+subtraction and brightest pixel of each scan line in one pass over the frames, then per line
+the width, clipped core, ambiguity test and centre fit, and the tracing of the stripe along its
+lines.
 
 Every kernel works on the H×W background-subtracted image ``difference`` (uint8, DN) with the
 stripe searched along its rows, and reads a line's profile smoothed along the stripe: the
@@ -20,24 +21,114 @@ REJECT_OK, REJECT_NO_PEAK, REJECT_SATURATED, REJECT_AMBIGUOUS, REJECT_BAD_FIT = 
 REJECT_PARTLY_LIT, REJECT_OUTSIDE, REJECT_TOO_WIDE = 5, 6, 7
 
 METHOD_COM, METHOD_GAUSSIAN = 0, 1  # the fits of fit_lines
+# Columns per block of subtract_rows' brightest-pixel search: the maxima of whole blocks are
+# vectorised, and only the first block holding the line's maximum is searched pixel by pixel.
+_BLOCK_PX = 32
 
 _LOG_DN = np.log(np.maximum(np.arange(256), 1.0))  # ln of each DN value, by table
-# The Gaussian ridge's basis 1, x, x², y, x y, y² as powers of x and of y.
-_X_POWER = np.array([0, 1, 2, 0, 1, 0])
-_Y_POWER = np.array([0, 0, 0, 1, 1, 2])
 
 
 @njit(cache=True, inline="always")
-def _profile(difference, smoothing, line, first, last, x):
-    """The line's profile at column ``x`` (DN), smoothed over lines ``first`` … ``last``."""
+def _profile(difference, weights, first, last, x):
+    """The line's profile at column ``x`` (DN), smoothed over lines ``first`` … ``last`` with
+    ``weights`` (a row of :func:`_weights_by_reach`)."""
     total = 0.0
-    weight = 0.0
-    half = (len(smoothing) - 1) // 2
     for other in range(first, last + 1):
-        w = smoothing[other - line + half]
-        total += w * difference[other, x]
-        weight += w
-    return total / weight
+        total += weights[other - first] * difference[other, x]
+    return total
+
+
+@njit(cache=True)
+def _weights_by_reach(smoothing):
+    """Row r: the ``smoothing`` weights of the lines within r of a line, summing to 1 (the
+    first 2 r + 1 entries), for r up to the smoothing's half-width."""
+    half = (len(smoothing) - 1) // 2
+    table = np.zeros((half + 1, len(smoothing)))
+    for reach in range(half + 1):
+        used = smoothing[half - reach : half + reach + 1]
+        table[reach, : len(used)] = used / used.sum()
+    return table
+
+
+@njit(cache=True, inline="always")
+def _lit(laser_row, ambient_row, region_row, x):
+    """Laser minus ambient at column ``x`` (DN), saturated at zero, and zero outside the region."""
+    high, low = laser_row[x], ambient_row[x]
+    # uint8 throughout: a mixed signed type would make numba compute in float64
+    value = np.uint8(high - low) if high > low else np.uint8(0)
+    return value if region_row[x] else np.uint8(0)
+
+
+@njit(cache=True)
+def subtract_rows(
+    laser: np.ndarray,
+    ambient: np.ndarray,
+    region: np.ndarray,
+    noise_step: int,
+    noise_of_ambient: bool,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """One pass over the frames: the background-subtracted image and what each line's search
+    starts from.
+
+    ``laser`` H×W uint8 (DN). ``ambient`` H×W uint8, or 1×W zeros when the laser frame is the
+    difference already. ``region`` H×W bool, the laser's image region outside which the
+    difference is zero, or 1×W True for the whole image.
+
+    Returns ``difference`` (H×W uint8, laser - ambient saturated at zero, inside the region);
+    per line its brightest pixel ``column`` (H,) int64 (the first of equals) and that pixel's
+    ``peak`` (H,) float64 (DN); ``reason`` (H,) uint8, REJECT_OUTSIDE where no pixel of
+    the line is inside the region, else REJECT_OK; and ``counts`` (256,) int64, the histogram
+    of the noise sample: every ``noise_step``-th line and column, unmasked, of ambient - laser
+    saturated at zero where ``noise_of_ambient`` (the noise's side no stripe reaches), else of
+    laser - ambient.
+    """
+    height, width = laser.shape
+    whole = width // _BLOCK_PX
+    per_ambient = ambient.shape[0] == height  # else one row serves every line
+    per_region = region.shape[0] == height
+    difference = np.empty((height, width), np.uint8)
+    column = np.zeros(height, np.int64)
+    peak = np.zeros(height)
+    blocks = np.empty(whole, np.uint8)  # the line's block maxima
+    reason = np.full(height, REJECT_OK, np.uint8)
+    counts = np.zeros(256, np.int64)
+    for line in range(height):
+        laser_row = laser[line]
+        ambient_row = ambient[line if per_ambient else 0]
+        region_row = region[line if per_region else 0]
+        row = difference[line]
+        brightest = np.uint8(0)
+        # Fixed-length inner loops over whole blocks, which the compiler vectorises.
+        for block in range(whole):
+            most = np.uint8(0)
+            for x in range(block * _BLOCK_PX, (block + 1) * _BLOCK_PX):
+                value = _lit(laser_row, ambient_row, region_row, x)
+                row[x] = value
+                most = max(most, value)
+            blocks[block] = most
+            brightest = max(brightest, most)
+        for x in range(whole * _BLOCK_PX, width):
+            value = _lit(laser_row, ambient_row, region_row, x)
+            row[x] = value
+            brightest = max(brightest, value)
+        peak[line] = brightest
+        # The first block holding the brightest value, then its first pixel holding it.
+        block = 0
+        while block < whole and blocks[block] < brightest:
+            block += 1
+        x = block * _BLOCK_PX
+        while row[x] < brightest:
+            x += 1
+        column[line] = x
+        if per_region and not region_row.any():
+            reason[line] = REJECT_OUTSIDE
+        if line % noise_step == 0:
+            for x in range(0, width, noise_step):
+                high, low = laser_row[x], ambient_row[x]
+                if noise_of_ambient:
+                    high, low = low, high
+                counts[np.int64(high - low) if high > low else 0] += 1
+    return difference, column, peak, reason, counts
 
 
 @njit(cache=True)
@@ -72,6 +163,7 @@ def measure_lines(
     clipped = np.zeros(height, np.bool_)
     run_start = column.copy()
     run_stop = column.copy()
+    by_reach = _weights_by_reach(smoothing)
     for line in range(height):
         if reason[line] != REJECT_OK:
             continue
@@ -83,6 +175,7 @@ def measure_lines(
         # is not pulled towards the lines inside.
         reach = min(half, line, height - 1 - line)
         first, last = line - reach, line + reach
+        weights = by_reach[reach]
         # A clipped core is a plateau whose first pixel the brightest-pixel search lands on;
         # its middle is where the stripe's centre lies.
         if clip[line, c] >= saturation_dn:
@@ -92,21 +185,18 @@ def measure_lines(
             while run_stop[line] < width - 1 and clip[line, run_stop[line] + 1] >= saturation_dn:
                 run_stop[line] += 1
             c = (run_start[line] + run_stop[line]) // 2
-        top = _profile(difference, smoothing, line, first, last, c)
+        top = _profile(difference, weights, first, last, c)
         level = 0.5 * top
         # The half-maximum crossings, each interpolated between the last sample above the
         # level and the first at or below it; a stripe cut by the edge of the image or of the
         # region has none there.
         left = c
-        while left > 0 and _profile(difference, smoothing, line, first, last, left - 1) > level:
+        while left > 0 and _profile(difference, weights, first, last, left - 1) > level:
             left -= 1
             if c - left > max_width_px:
                 break
         right = c
-        while (
-            right < width - 1
-            and _profile(difference, smoothing, line, first, last, right + 1) > level
-        ):
+        while right < width - 1 and _profile(difference, weights, first, last, right + 1) > level:
             right += 1
             if right - c > max_width_px:
                 break
@@ -119,18 +209,16 @@ def measure_lines(
         if inside.size and not (inside[line, left - 1] and inside[line, right + 1]):
             reason[line] = REJECT_BAD_FIT
             continue
-        inner = _profile(difference, smoothing, line, first, last, left)
-        outer = _profile(difference, smoothing, line, first, last, left - 1)
+        inner = _profile(difference, weights, first, last, left)
+        outer = _profile(difference, weights, first, last, left - 1)
         left_cross = left - (inner - level) / (inner - outer)
-        inner = _profile(difference, smoothing, line, first, last, right)
-        outer = _profile(difference, smoothing, line, first, last, right + 1)
+        inner = _profile(difference, weights, first, last, right)
+        outer = _profile(difference, weights, first, last, right + 1)
         right_cross = right + (inner - level) / (inner - outer)
         stripe_width[line] = right_cross - left_cross
         middle[line] = 0.5 * (left_cross + right_cross)
         threshold = max(ambiguity_ratio * top, weak_dn)
-        if _second_peak(
-            difference, smoothing, line, first, last, left, right, threshold, dip_ratio
-        ):
+        if _second_peak(difference, weights, line, first, last, left, right, threshold, dip_ratio):
             reason[line] = REJECT_AMBIGUOUS
     return middle, stripe_width, clipped, run_start, run_stop
 
@@ -162,7 +250,8 @@ def fit_lines(
     height, width = difference.shape
     half = (len(smoothing) - 1) // 2
     centre = np.full(height, np.nan)
-    scratch = np.empty((4, 8, 8))  # the Gaussian fit's moments, equations and factor
+    scratch = np.empty((3, 6, 6))  # the Gaussian fit's equations and factor
+    by_reach = _weights_by_reach(smoothing)
     for line in range(height):
         if reason[line] != REJECT_OK:
             continue
@@ -211,10 +300,11 @@ def fit_lines(
             if start < 0 or stop > width - 1:
                 reason[line] = REJECT_BAD_FIT
                 continue
+            weights = by_reach[reach]
             mass = 0.0
             moment = 0.0
             for x in range(start, stop + 1):
-                value = _profile(difference, smoothing, line, first, last, x)
+                value = _profile(difference, weights, first, last, x)
                 mass += value
                 moment += value * x
             centre[line] = moment / mass
@@ -222,7 +312,7 @@ def fit_lines(
 
 
 @njit(cache=True)
-def _second_peak(difference, smoothing, line, first, last, left, right, threshold, dip_ratio):
+def _second_peak(difference, weights, line, first, last, left, right, threshold, dip_ratio):
     """Whether the line holds, beyond the stripe's half-maximum extent ``left`` … ``right``, a
     profile value of at least ``threshold`` with a dip between it and the stripe to at most
     ``dip_ratio`` times that value: a second stripe, not the stripe's own shoulder.
@@ -234,15 +324,16 @@ def _second_peak(difference, smoothing, line, first, last, left, right, threshol
     for step in (-1, 1):
         start = left - 1 if step < 0 else right + 1
         stop = -1 if step < 0 else width
-        # A plain maximum over the raw bytes, which the compiler vectorises.
-        brightest = 0
-        for x in range(min(start, stop + 1), max(start + 1, stop)):
-            brightest = max(brightest, difference[line, x])
+        # A plain maximum over the side's raw bytes, which the compiler vectorises.
+        side = difference[line, :left] if step < 0 else difference[line, right + 1 :]
+        brightest = np.uint8(0)
+        for x in range(len(side)):
+            brightest = max(brightest, side[x])
         if brightest < threshold:
             continue
         lowest = np.inf
         for x in range(start, stop, step):
-            value = _profile(difference, smoothing, line, first, last, x)
+            value = _profile(difference, weights, first, last, x)
             if value >= threshold and lowest <= dip_ratio * value:
                 return True
             lowest = min(lowest, value)
@@ -279,7 +370,7 @@ def _gaussian_centre(
     ``saturation_dn``) carry no level and are left out, so a clipped core (``run_start`` …
     ``run_stop`` on the line, -1 when none) is located from its flanks, which must then both be
     there. A centre more than half a pixel from the anchor is fitted again round the pixel it
-    lies in, so that a wide stripe's samples lie evenly about it. ``scratch`` is (4, 8, 8)
+    lies in, so that a wide stripe's samples lie evenly about it. ``scratch`` is (3, 6, 6)
     float64 working space.
     """
     width = difference.shape[1]
@@ -289,18 +380,18 @@ def _gaussian_centre(
     else:  # a clipped core is read off its flanks: out past half maximum, two samples at least
         reach = max(full_width, 0.5 * (run_stop - run_start) + 2.0)
     span = int(math.floor(reach))
-    normal, lower, moments = scratch[0], scratch[1], scratch[2]
-    right_side, solution = scratch[3, 0], scratch[3, 1]
+    normal, lower = scratch[0], scratch[1]
+    right_side, solution = scratch[2, 0], scratch[2, 1]
     vertex = np.nan
     for _attempt in range(2):
         if anchor < 1 or anchor > width - 2:
             return np.nan, REJECT_BAD_FIT
-        # Per line the weighted moments of x (to x⁴) and of log I times x (to x²); the normal
-        # equations are their sums over the lines times powers of y (to y⁴).
-        moments[:] = 0.0
+        # s_ij and t_ij: the weighted sums of x^i y^j (i + j <= 4) and of log I x^i y^j
+        # (i + j <= 2), from each line's weighted moments of x and of log I times x.
+        s00 = s01 = s02 = s03 = s04 = s10 = s11 = s12 = s13 = s20 = s21 = s22 = 0.0
+        s30 = s31 = s40 = t00 = t01 = t02 = t10 = t11 = t20 = 0.0
         below = above = 0
         for other in range(first, last + 1):
-            line_weight = smoothing[other - line + half]
             m0 = m1 = m2 = m3 = m4 = r0 = r1 = r2 = 0.0
             for column in range(max(0, anchor - span), min(width - 1, anchor + span) + 1):
                 x = float(column - anchor)
@@ -323,27 +414,49 @@ def _gaussian_centre(
                 r0 += weighted_log
                 r1 += weighted_log * x
                 r2 += weighted_log * x2
-            y_power = line_weight
-            for j in range(5):
-                moments[0, j] += y_power * m0
-                moments[1, j] += y_power * m1
-                moments[2, j] += y_power * m2
-                moments[3, j] += y_power * m3
-                moments[4, j] += y_power * m4
-                moments[5, j] += y_power * r0
-                moments[6, j] += y_power * r1
-                moments[7, j] += y_power * r2
-                y_power *= other - line
-        # The basis 1, x, x², y, x y, y² as powers of (x, y).
-        for i in range(6):
-            right_side[i] = moments[5 + _X_POWER[i], _Y_POWER[i]]
-            for j in range(i, 6):
-                normal[i, j] = moments[_X_POWER[i] + _X_POWER[j], _Y_POWER[i] + _Y_POWER[j]]
+            y = float(other - line)
+            y2 = y * y
+            w = smoothing[other - line + half]
+            s00 += w * m0
+            s01 += w * m0 * y
+            s02 += w * m0 * y2
+            s03 += w * m0 * y2 * y
+            s04 += w * m0 * y2 * y2
+            s10 += w * m1
+            s11 += w * m1 * y
+            s12 += w * m1 * y2
+            s13 += w * m1 * y2 * y
+            s20 += w * m2
+            s21 += w * m2 * y
+            s22 += w * m2 * y2
+            s30 += w * m3
+            s31 += w * m3 * y
+            s40 += w * m4
+            t00 += w * r0
+            t01 += w * r0 * y
+            t02 += w * r0 * y2
+            t10 += w * r1
+            t11 += w * r1 * y
+            t20 += w * r2
+        # The normal equations of the basis 1, x, x², y, x y, y² (upper triangle).
+        normal[0, 0], normal[0, 1], normal[0, 2] = s00, s10, s20
+        normal[0, 3], normal[0, 4], normal[0, 5] = s01, s11, s02
+        normal[1, 1], normal[1, 2], normal[1, 3] = s20, s30, s11
+        normal[1, 4], normal[1, 5] = s21, s12
+        normal[2, 2], normal[2, 3], normal[2, 4], normal[2, 5] = s40, s21, s31, s22
+        normal[3, 3], normal[3, 4], normal[3, 5] = s02, s12, s03
+        normal[4, 4], normal[4, 5], normal[5, 5] = s22, s13, s04
+        right_side[0], right_side[1], right_side[2] = t00, t10, t20
+        right_side[3], right_side[4], right_side[5] = t01, t11, t02
         if run_start >= 0 and (below == 0 or above == 0):
             return np.nan, REJECT_SATURATED
         # With a single line (or all neighbours dark) the y terms have no data: fit x alone.
-        size = 6 if first < last else 3
-        if not _solve_symmetric(normal, right_side, size, lower, solution) or not solution[2] < 0:
+        # Each size is a constant, so that the inlined solver's loops are unrolled for it.
+        if first < last:
+            solved = _solve_symmetric(normal, right_side, 6, lower, solution)
+        else:
+            solved = _solve_symmetric(normal, right_side, 3, lower, solution)
+        if not solved or not solution[2] < 0:
             return np.nan, REJECT_BAD_FIT
         offset = -solution[1] / (2.0 * solution[2])
         vertex = anchor + offset
@@ -353,32 +466,34 @@ def _gaussian_centre(
     return vertex, REJECT_OK
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _solve_symmetric(normal, right_side, size, lower, solution):
     """Solve the first ``size`` normal equations (upper triangle of ``normal`` filled) into
-    ``solution`` by Cholesky, ``lower`` the factor's working space; False when they are not
-    positive definite (too few samples)."""
+    ``solution`` by the square-root-free Cholesky factorisation L D Lᵀ; False when they are
+    not positive definite (too few samples). ``lower`` is working space: below its diagonal
+    L times D, on it 1 / D, so that no square root and one division per pivot are taken."""
     for i in range(size):
-        for j in range(i + 1):
+        for j in range(i):
             total = normal[j, i]
             for k in range(j):
-                total -= lower[i, k] * lower[j, k]
-            if i == j:
-                if not total > 1e-12 * normal[0, 0]:
-                    return False
-                lower[i, i] = math.sqrt(total)
-            else:
-                lower[i, j] = total / lower[j, j]
+                total -= lower[i, k] * lower[j, k] * lower[k, k]
+            lower[i, j] = total
+        total = normal[i, i]
+        for k in range(i):
+            total -= lower[i, k] * lower[i, k] * lower[k, k]
+        if not total > 1e-12 * normal[0, 0]:
+            return False
+        lower[i, i] = 1.0 / total
     for i in range(size):
         total = right_side[i]
         for k in range(i):
-            total -= lower[i, k] * solution[k]
-        solution[i] = total / lower[i, i]
+            total -= lower[i, k] * lower[k, k] * solution[k]
+        solution[i] = total
     for i in range(size - 1, -1, -1):
         total = solution[i]
         for k in range(i + 1, size):
             total -= lower[k, i] * solution[k]
-        solution[i] = total / lower[i, i]
+        solution[i] = total * lower[i, i]
     return True
 
 

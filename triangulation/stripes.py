@@ -93,6 +93,7 @@ from stripescan.triangulation.stripe_kernels import (
     REJECT_TOO_WIDE,
     fit_lines,
     measure_lines,
+    subtract_rows,
     trace_segments,
 )
 from stripescan.triangulation.stripe_settings import METHODS, StripeSettings
@@ -219,7 +220,17 @@ def extract_stripe(
 
 def noise_sigma(difference: np.ndarray) -> float:
     """Robust noise sigma (DN) of a background-subtracted uint8 image, from about 2,500 pixels
-    on a regular grid (every 11th row and column of a 640×480 image).
+    on a regular grid (every 11th row and column of a 640×480 image): see
+    :func:`_sigma_of_counts`."""
+    if difference.ndim != 2 or difference.dtype != np.uint8:
+        raise ValueError(f"difference must be uint8 H×W, not {difference.dtype} {difference.shape}")
+    step = _noise_step(difference.size)
+    return _sigma_of_counts(np.bincount(difference[::step, ::step].ravel(), minlength=256))
+
+
+def _sigma_of_counts(counts: np.ndarray) -> float:
+    """Noise sigma (DN) of a sample of a background-subtracted image given as its histogram
+    ``counts`` (256,) over 0 … 255 DN.
 
     The background of a difference is noise about zero, clipped at zero where the subtraction
     saturates, and a stripe only adds to it; so the positive side is read, where a stripe that
@@ -229,15 +240,12 @@ def noise_sigma(difference: np.ndarray) -> float:
     (k - 1/2) / Φ⁻¹(1 - p), the sigma before rounding. 0.0 for a noiseless background; inf when
     the upper quartile is 255 DN, where no noise can be read.
     """
-    if difference.ndim != 2 or difference.dtype != np.uint8:
-        raise ValueError(f"difference must be uint8 H×W, not {difference.dtype} {difference.shape}")
-    step = _noise_step(difference.size)
-    sample = difference[::step, ::step].ravel()
-    quartile = (3 * sample.size) // 4
-    k = 1 + int(np.partition(sample, quartile)[quartile])
+    size = int(counts.sum())
+    below = np.cumsum(counts)  # below[v]: samples at v or less
+    k = 1 + int(np.searchsorted(below, (3 * size) // 4, side="right"))
     if k > 255:
         return math.inf
-    p = np.count_nonzero(sample >= k) / sample.size
+    p = (size - below[k - 1]) / size
     if p == 0:
         return 0.0
     return (k - 0.5) / _STANDARD_NORMAL.inv_cdf(1.0 - p)
@@ -257,32 +265,23 @@ def _scan_rows(
 ) -> dict:
     """The Stripe fields of a stripe searched along each row of the grey frames; ``clip`` is
     the frame clipping is read in."""
-    height = laser.shape[0]
-    if ambient is None:
-        difference = laser.copy()
-        sigma = noise_sigma(difference)
-    else:
-        difference = cv2.subtract(laser, ambient)
-        step = _noise_step(laser.size)
-        # ambient - laser, saturated, holds the noise's negative side, which no stripe reaches
-        sigma = noise_sigma(cv2.subtract(ambient[::step, ::step], laser[::step, ::step]))
+    height, columns = laser.shape
+    difference, column, peak, reason, counts = subtract_rows(
+        laser,
+        _zero_row(columns) if ambient is None else ambient,
+        _true_row(columns) if region is None else region,
+        _noise_step(laser.size),
+        ambient is not None,  # ambient - laser holds the noise's side no stripe reaches
+    )
+    sigma = _sigma_of_counts(counts)
     threshold = max(settings.threshold_sigma * sigma, settings.min_peak_dn)
     weak = max(settings.weak_threshold_sigma * sigma, settings.weak_min_peak_dn)
-    reason = np.zeros(height, np.uint8)
-    if region is None:
-        region = np.zeros((0, 0), np.bool_)
-    else:
-        difference[~region] = 0
-        reason[~region.any(axis=1)] = REJECT_OUTSIDE
-
-    column = difference.argmax(axis=1)
-    peak = difference[np.arange(height), column].astype(np.float64)
     smoothing = _binomial(settings.line_smoothing)
     middle, width, clipped, run_start, run_stop = measure_lines(
         difference,
         clip,
         column,
-        region,
+        np.zeros((0, 0), np.bool_) if region is None else region,
         settings.saturation_dn,
         smoothing,
         settings.max_width_px,
@@ -322,6 +321,19 @@ def _scan_rows(
         "valid": valid,
         "reason": reason,
     }
+
+
+@lru_cache(maxsize=8)
+def _zero_row(width: int) -> np.ndarray:
+    """A 1×W uint8 ambient row of zeros: :func:`subtract_rows` with it takes the laser frame as
+    the difference."""
+    return np.zeros((1, width), np.uint8)
+
+
+@lru_cache(maxsize=8)
+def _true_row(width: int) -> np.ndarray:
+    """A 1×W region row of True: the whole image."""
+    return np.ones((1, width), np.bool_)
 
 
 @lru_cache(maxsize=8)
