@@ -51,41 +51,40 @@ def _weights_by_reach(smoothing):
 
 
 @njit(cache=True, inline="always")
-def _lit(laser_row, ambient_row, region_row, x):
-    """Laser minus ambient at column ``x`` (DN), saturated at zero, and zero outside the region."""
-    high, low = laser_row[x], ambient_row[x]
-    # uint8 throughout: a mixed signed type would make numba compute in float64
-    value = np.uint8(high - low) if high > low else np.uint8(0)
-    return value if region_row[x] else np.uint8(0)
+def _lit(laser, ambient, region, line, x):
+    """Laser minus ambient at (``line``, ``x``) (DN), saturated at zero, and zero outside the
+    region; with ``ambient`` or ``region`` None, numba compiles the code without it."""
+    value = laser[line, x]
+    if ambient is not None:
+        low = ambient[line, x]
+        # uint8 throughout: a mixed signed type would make numba compute in float64
+        value = np.uint8(value - low) if value > low else np.uint8(0)
+    if region is not None and not region[line, x]:
+        value = np.uint8(0)
+    return value
 
 
 @njit(cache=True)
 def subtract_rows(
-    laser: np.ndarray,
-    ambient: np.ndarray,
-    region: np.ndarray,
-    noise_step: int,
-    noise_of_ambient: bool,
+    laser: np.ndarray, ambient: np.ndarray | None, region: np.ndarray | None, noise_step: int
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """One pass over the frames: the background-subtracted image and what each line's search
     starts from.
 
-    ``laser`` H×W uint8 (DN). ``ambient`` H×W uint8, or 1×W zeros when the laser frame is the
-    difference already. ``region`` H×W bool, the laser's image region outside which the
-    difference is zero, or 1×W True for the whole image.
+    ``laser`` H×W uint8 (DN); ``ambient`` H×W uint8, or None when the laser frame is the
+    difference already; ``region`` H×W bool, the laser's image region outside which the
+    difference is zero, or None for the whole image.
 
     Returns ``difference`` (H×W uint8, laser - ambient saturated at zero, inside the region);
     per line its brightest pixel ``column`` (H,) int64 (the first of equals) and that pixel's
-    ``peak`` (H,) float64 (DN); ``reason`` (H,) uint8, REJECT_OUTSIDE where no pixel of
-    the line is inside the region, else REJECT_OK; and ``counts`` (256,) int64, the histogram
-    of the noise sample: every ``noise_step``-th line and column, unmasked, of ambient - laser
-    saturated at zero where ``noise_of_ambient`` (the noise's side no stripe reaches), else of
-    laser - ambient.
+    ``peak`` (H,) float64 (DN); ``reason`` (H,) uint8, REJECT_OUTSIDE where no pixel of the
+    line is inside the region, else REJECT_OK; and ``counts`` (256,) int64, the histogram of
+    the noise sample, every ``noise_step``-th line and column, unmasked: of ambient - laser
+    saturated at zero (the noise's side no stripe reaches) or, without an ambient frame, of
+    the laser frame.
     """
     height, width = laser.shape
     whole = width // _BLOCK_PX
-    per_ambient = ambient.shape[0] == height  # else one row serves every line
-    per_region = region.shape[0] == height
     difference = np.empty((height, width), np.uint8)
     column = np.zeros(height, np.int64)
     peak = np.zeros(height)
@@ -93,22 +92,19 @@ def subtract_rows(
     reason = np.full(height, REJECT_OK, np.uint8)
     counts = np.zeros(256, np.int64)
     for line in range(height):
-        laser_row = laser[line]
-        ambient_row = ambient[line if per_ambient else 0]
-        region_row = region[line if per_region else 0]
         row = difference[line]
         brightest = np.uint8(0)
         # Fixed-length inner loops over whole blocks, which the compiler vectorises.
         for block in range(whole):
             most = np.uint8(0)
             for x in range(block * _BLOCK_PX, (block + 1) * _BLOCK_PX):
-                value = _lit(laser_row, ambient_row, region_row, x)
+                value = _lit(laser, ambient, region, line, x)
                 row[x] = value
                 most = max(most, value)
             blocks[block] = most
             brightest = max(brightest, most)
         for x in range(whole * _BLOCK_PX, width):
-            value = _lit(laser_row, ambient_row, region_row, x)
+            value = _lit(laser, ambient, region, line, x)
             row[x] = value
             brightest = max(brightest, value)
         peak[line] = brightest
@@ -120,15 +116,30 @@ def subtract_rows(
         while row[x] < brightest:
             x += 1
         column[line] = x
-        if per_region and not region_row.any():
+        if region is not None and not region[line].any():
             reason[line] = REJECT_OUTSIDE
         if line % noise_step == 0:
             for x in range(0, width, noise_step):
-                high, low = laser_row[x], ambient_row[x]
-                if noise_of_ambient:
-                    high, low = low, high
-                counts[np.int64(high - low) if high > low else 0] += 1
+                if ambient is None:
+                    counts[laser[line, x]] += 1
+                else:
+                    counts[_lit(ambient, laser, None, line, x)] += 1
     return difference, column, peak, reason, counts
+
+
+@njit(cache=True)
+def upper_quartile(counts: np.ndarray) -> tuple[int, int, int]:
+    """Of a sample given as its histogram ``counts`` (256,) over 0 … 255 DN: k, one more than
+    its upper quartile (the value at sorted position 3 n // 4); how many samples are at k or
+    above; and n."""
+    size = counts.sum()
+    rank = (3 * size) // 4
+    seen = 0
+    for value in range(256):
+        seen += counts[value]
+        if seen > rank:
+            return value + 1, size - seen, size
+    return 256, 0, size
 
 
 @njit(cache=True)
@@ -311,7 +322,7 @@ def fit_lines(
     return centre
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _second_peak(difference, weights, line, first, last, left, right, threshold, dip_ratio):
     """Whether the line holds, beyond the stripe's half-maximum extent ``left`` … ``right``, a
     profile value of at least ``threshold`` with a dip between it and the stripe to at most
@@ -340,7 +351,7 @@ def _second_peak(difference, weights, line, first, last, left, right, threshold,
     return False
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _gaussian_centre(
     difference,
     clip,
@@ -395,7 +406,7 @@ def _gaussian_centre(
             m0 = m1 = m2 = m3 = m4 = r0 = r1 = r2 = 0.0
             for column in range(max(0, anchor - span), min(width - 1, anchor + span) + 1):
                 x = float(column - anchor)
-                if x * x > reach * reach or clip[other, column] >= saturation_dn:
+                if clip[other, column] >= saturation_dn:
                     continue
                 level = difference[other, column]
                 if level == 0:

@@ -95,6 +95,7 @@ from stripescan.triangulation.stripe_kernels import (
     measure_lines,
     subtract_rows,
     trace_segments,
+    upper_quartile,
 )
 from stripescan.triangulation.stripe_settings import METHODS, StripeSettings
 
@@ -240,15 +241,12 @@ def _sigma_of_counts(counts: np.ndarray) -> float:
     (k - 1/2) / Φ⁻¹(1 - p), the sigma before rounding. 0.0 for a noiseless background; inf when
     the upper quartile is 255 DN, where no noise can be read.
     """
-    size = int(counts.sum())
-    below = np.cumsum(counts)  # below[v]: samples at v or less
-    k = 1 + int(np.searchsorted(below, (3 * size) // 4, side="right"))
+    k, at_or_above, size = upper_quartile(counts)
     if k > 255:
         return math.inf
-    p = (size - below[k - 1]) / size
-    if p == 0:
+    if at_or_above == 0:
         return 0.0
-    return (k - 0.5) / _STANDARD_NORMAL.inv_cdf(1.0 - p)
+    return (k - 0.5) / _STANDARD_NORMAL.inv_cdf(1.0 - at_or_above / size)
 
 
 def _noise_step(size: int) -> int:
@@ -265,13 +263,9 @@ def _scan_rows(
 ) -> dict:
     """The Stripe fields of a stripe searched along each row of the grey frames; ``clip`` is
     the frame clipping is read in."""
-    height, columns = laser.shape
+    height = laser.shape[0]
     difference, column, peak, reason, counts = subtract_rows(
-        laser,
-        _zero_row(columns) if ambient is None else ambient,
-        _true_row(columns) if region is None else region,
-        _noise_step(laser.size),
-        ambient is not None,  # ambient - laser holds the noise's side no stripe reaches
+        laser, ambient, region, _noise_step(laser.size)
     )
     sigma = _sigma_of_counts(counts)
     threshold = max(settings.threshold_sigma * sigma, settings.min_peak_dn)
@@ -321,19 +315,6 @@ def _scan_rows(
         "valid": valid,
         "reason": reason,
     }
-
-
-@lru_cache(maxsize=8)
-def _zero_row(width: int) -> np.ndarray:
-    """A 1×W uint8 ambient row of zeros: :func:`subtract_rows` with it takes the laser frame as
-    the difference."""
-    return np.zeros((1, width), np.uint8)
-
-
-@lru_cache(maxsize=8)
-def _true_row(width: int) -> np.ndarray:
-    """A 1×W region row of True: the whole image."""
-    return np.ones((1, width), np.bool_)
 
 
 @lru_cache(maxsize=8)
