@@ -24,6 +24,7 @@ MODULES = (
     "benchmarks.bench_stripes",
     "benchmarks.bench_fabscan",
     "benchmarks.bench_triangulation",
+    "benchmarks.bench_frames_in",
     "benchmarks.bench_lasers_together",
     "benchmarks.bench_calibration",
     "benchmarks.bench_gng",
@@ -50,6 +51,12 @@ SUMMARY = (
         "fabscan_scan_gaussian_points_0",
     ),
     ("triangulation (points/s)", "triangulation_points_per_s"),
+    (
+        "PNG files to voxels (frames/s; baseline each sweep read when reached)",
+        "frames_in_png",
+    ),
+    ("Netpbm files to voxels (frames/s; baseline as above)", "frames_in_netpbm"),
+    ("recording as Netpbm (frames/s; baseline PNG)", "record_netpbm_frames_per_s"),
     ("voxel IoU on Fig. 10", "triangulation_voxel_iou"),
     (
         "lasers together, points/s captured at 30 fps (baseline one laser after another)",

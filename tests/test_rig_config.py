@@ -107,6 +107,15 @@ def test_the_sweep_mode_is_sequential_unless_the_lasers_are_asked_for_together(t
     assert together.together
 
 
+def test_sessions_store_png_unless_the_rig_file_says_netpbm(tmp_path):
+    assert load_rig_config(RIGS / "fig10-playback.yaml").images == "png"
+    netpbm = load_rig_config(playback_rig_file(tmp_path, set_field("images", "netpbm")))
+    assert netpbm.images == "netpbm"
+    expected = r"field 'images': expected one of png, netpbm, got 'jpeg'"
+    with pytest.raises(FieldError, match=expected):
+        load_rig_config(playback_rig_file(tmp_path, set_field("images", "jpeg")))
+
+
 def test_cameras_must_be_those_of_the_calibration(tmp_path):
     def rename(data):
         data["cameras"][1]["id"] = "left"

@@ -32,10 +32,18 @@ PLAYBACK_RIG = ROOT / "fixtures" / "rigs" / "fig10-playback.yaml"
 SWEEP_MASKS = [1, 0, 2, 0, 4, 0]  # lasers 0, 1, 2 in turn, each switched off after its frames
 
 
-def rig_file(tmp_path: Path, source: Path = FIXTURE, board: dict | None = None, **sweep) -> Path:
-    """The playback rig file with absolute paths, playing ``source``, with ``sweep`` settings
-    and ``board`` options."""
+def rig_file(
+    tmp_path: Path,
+    source: Path = FIXTURE,
+    board: dict | None = None,
+    images: str | None = None,
+    **sweep,
+) -> Path:
+    """The playback rig file with absolute paths, playing ``source``, with ``sweep`` settings,
+    ``board`` options and the sessions' ``images``."""
     data = yaml.safe_load(PLAYBACK_RIG.read_text())
+    if images is not None:
+        data["images"] = images
     data["calibration"] = str(FIXTURE / "calibration" / "rig.yaml")
     for camera in data["cameras"]:
         camera["session"] = str(source)
@@ -245,6 +253,27 @@ def test_resume_refuses_a_session_of_another_rig(tmp_path, capsys):
     assert status == 2
     assert "rig.name: expected 'sim-rig', found 'other-rig'" in capsys.readouterr().err
     assert (source / "frames.csv").read_bytes() == before
+
+
+def test_a_rig_storing_netpbm_records_the_same_pixels_as_pgm_and_resumes_only_so(tmp_path, capsys):
+    out = tmp_path / "netpbm"
+    with BoardEmulator() as emulator:
+        status = main(["scan", "--rig", str(rig_file(tmp_path, images="netpbm")), "--board",
+                       emulator.device, "--out", str(out), "--sweeps", "2", "--quiet"])  # fmt: skip
+        assert status == 0, capsys.readouterr().err
+    recorded, original = SessionReader(out), SessionReader(FIXTURE)
+    assert recorded.images == "netpbm" and recorded.info["format_version"] == 5
+    assert len(recorded) == 16
+    for mine, theirs in zip(recorded.frames, original.frames, strict=False):
+        assert mine.file == theirs.file.replace(".png", ".pgm")
+        np.testing.assert_array_equal(recorded.read_image(mine), original.read_image(theirs))
+    cut = partial_copy(4, tmp_path / "cut")
+    status = main(["scan", "--rig", str(rig_file(tmp_path, images="netpbm")), "--board",
+                   "/dev/null", "--out", str(cut), "--resume"])  # fmt: skip
+    assert status == 2
+    assert "images: expected 'netpbm', as the rig file stores images, found 'png'" in (
+        capsys.readouterr().err
+    )
 
 
 def test_emulate_board_prints_a_device_a_driver_can_use():

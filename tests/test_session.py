@@ -20,6 +20,7 @@ import pytest
 import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from PIL import Image
 from scipy.spatial.transform import Rotation
 
 from stripescan.drivers.session import (
@@ -44,9 +45,11 @@ def image_for(seq: int, shape: tuple[int, int] = (6, 8)) -> np.ndarray:
     return np.random.default_rng(seq).integers(0, 256, size=shape, dtype=np.uint8)
 
 
-def record_session(path: Path, sweeps: int = 2, *, close: bool = True) -> list[FrameRecord]:
+def record_session(
+    path: Path, sweeps: int = 2, *, close: bool = True, images: str = "png"
+) -> list[FrameRecord]:
     """A session of ``sweeps`` sweeps: per camera an ambient frame and one per laser."""
-    writer = SessionWriter(path, rig_name="bench", cameras=CAMERAS, lasers=LASERS)
+    writer = SessionWriter(path, rig_name="bench", cameras=CAMERAS, lasers=LASERS, images=images)
     records = []
     for sweep in range(sweeps):
         for camera in ("cam0", "cam1"):
@@ -773,6 +776,102 @@ def test_session_yaml_is_loaded_safely(tmp_path: Path) -> None:
 # --- reading images -------------------------------------------------------------------------
 
 
+def test_a_netpbm_session_stores_pgm_and_ppm_that_standard_tools_read(tmp_path: Path) -> None:
+    """Format 5: images as binary PGM (grey) and PPM (colour, written R G B), read back
+    exactly by the reader and by Pillow; session.yaml says how they are stored."""
+    cameras = (CameraSpec("cam0", 8, 6), CameraSpec("rgb", 8, 6, "BGR3"))
+    grey = image_for(3)
+    colour = np.dstack([image_for(4), image_for(5), image_for(6)])
+    session = tmp_path / "s"
+    with SessionWriter(session, rig_name="r", cameras=cameras, lasers=[0], images="netpbm") as w:
+        assert w.images == "netpbm"
+        first = w.write_frame(grey, **GOOD_FRAME)
+        second = w.write_frame(colour, **{**GOOD_FRAME, "camera": "rgb"})
+    assert (first.file, second.file) == ("cam0/000000.pgm", "rgb/000001.ppm")
+    info = yaml.safe_load((session / "session.yaml").read_text())
+    assert (info["format_version"], info["images"]) == (5, "netpbm")
+    reader = SessionReader(session)
+    assert reader.images == "netpbm"
+    np.testing.assert_array_equal(reader.read_image(reader.frames[0]), grey)
+    np.testing.assert_array_equal(reader.read_image(reader.frames[1]), colour)
+    with Image.open(session / first.file) as pgm, Image.open(session / second.file) as ppm:
+        assert (pgm.format, pgm.mode, ppm.format, ppm.mode) == ("PPM", "L", "PPM", "RGB")
+        np.testing.assert_array_equal(np.asarray(pgm), grey)
+        np.testing.assert_array_equal(np.asarray(ppm), colour[:, :, ::-1])
+
+
+def test_a_png_session_says_nothing_of_its_images_and_keeps_its_version(tmp_path: Path) -> None:
+    record_session(tmp_path / "s", sweeps=1)
+    info = yaml.safe_load((tmp_path / "s" / "session.yaml").read_text())
+    assert "images" not in info and info["format_version"] == 1
+    assert SessionReader(tmp_path / "s").images == "png"
+
+
+def test_a_resumed_netpbm_session_goes_on_in_netpbm(tmp_path: Path) -> None:
+    session = tmp_path / "s"
+    record_session(session, sweeps=1, close=False, images="netpbm")
+    writer = SessionWriter.resume(session)
+    record = writer.write_frame(image_for(9), **{**GOOD_FRAME, "sweep": 1})
+    writer.close()
+    assert record.file.endswith(".pgm")
+    reader = SessionReader(session)
+    np.testing.assert_array_equal(reader.read_image(reader.frames[-1]), image_for(9))
+
+
+@pytest.mark.parametrize(
+    ("version", "images"), [(4, "netpbm"), (5, "tiff"), (5, None)], ids=["old", "unknown", "none"]
+)
+def test_an_images_field_outside_format_5_or_of_no_known_kind_is_refused(
+    tmp_path: Path, version: int, images: object
+) -> None:
+    session = tmp_path / "s"
+    record_session(session, sweeps=1, images="netpbm")
+    info = yaml.safe_load((session / "session.yaml").read_text())
+    info.update(format_version=version, images=images)
+    (session / "session.yaml").write_text(yaml.safe_dump(info))
+    with pytest.raises(SessionFormatError, match=r"session.yaml: images: expected one of \("):
+        SessionReader(session)
+
+
+def test_the_writer_refuses_an_unknown_image_format(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="images must be one of"):
+        SessionWriter(tmp_path / "s", rig_name="r", cameras=CAMERAS, lasers=[], images="jpeg")
+    assert not (tmp_path / "s").exists()
+
+
+def test_an_image_of_the_other_format_is_refused_naming_the_file(tmp_path: Path) -> None:
+    png, netpbm = tmp_path / "png", tmp_path / "netpbm"
+    record_session(png, sweeps=1)
+    records = record_session(netpbm, sweeps=1, images="netpbm")
+    os.replace(png / "cam0" / "000000.png", netpbm / records[0].file)
+    reader = SessionReader(netpbm)
+    with pytest.raises(
+        SessionFormatError,
+        match=rf"{netpbm / records[0].file}: image: expected a binary PGM file \(P5\)",
+    ):
+        reader.read_image(reader.frames[0])
+
+
+def test_read_ahead_gives_each_groups_images_in_order_and_refusals_in_place(
+    tmp_path: Path,
+) -> None:
+    session = tmp_path / "s"
+    records = record_session(session, sweeps=3)
+    (session / records[5].file).write_bytes(b"not a png")
+    reader = SessionReader(session)
+    groups = list(reader.sweeps().values())
+    read = list(reader.read_ahead(groups))
+    assert [list(images) for images in read] == [[f.seq for f in group] for group in groups]
+    for group, images in zip(groups, read, strict=True):
+        for frame in group:
+            if frame.seq == 5:
+                assert isinstance(images[5], SessionFormatError)
+                assert str(session / frame.file) in str(images[5])
+            else:
+                np.testing.assert_array_equal(images[frame.seq], image_for(frame.seq))
+    assert list(reader.read_ahead([])) == []
+
+
 def test_read_image_names_the_file_on_failure(tmp_path: Path) -> None:
     session = tmp_path / "s"
     records = record_session(session, sweeps=1)
@@ -781,6 +880,12 @@ def test_read_image_names_the_file_on_failure(tmp_path: Path) -> None:
     with pytest.raises(SessionFormatError, match=f"{session / records[0].file}: image: expected"):
         reader.read_image(reader.frames[0])
     (session / records[1].file).write_bytes(b"not a png")
+    with pytest.raises(
+        SessionFormatError,
+        match=rf"{session / records[1].file}: image: expected a PNG file \(images: png\), found 9",
+    ):
+        reader.read_image(reader.frames[1])
+    (session / records[1].file).write_bytes(b"\x89PNG\r\n\x1a\n cut short")
     with pytest.raises(SessionFormatError, match=f"{session / records[1].file}: image: .*decode"):
         reader.read_image(reader.frames[1])
     other = tmp_path / "other"

@@ -195,6 +195,16 @@ def test_a_simulated_camera_has_as_many_coefficients_as_its_model(tmp_path, fiel
     assert rig.cameras[0].distortion_model == "equidistant"
 
 
+def test_simulate_stores_netpbm_when_asked_with_the_same_pixels(tmp_path, short_session):
+    scene = short_scene(tmp_path, sweeps=1)
+    out = tmp_path / "netpbm"
+    assert main(["simulate", str(scene), "--out", str(out), "--images", "netpbm", "--quiet"]) == 0
+    netpbm, png = SessionReader(out), SessionReader(short_session)
+    assert netpbm.images == "netpbm" and all(f.file.endswith(".pgm") for f in netpbm.frames)
+    for mine, theirs in zip(netpbm.frames, png.sweeps()[0], strict=True):
+        np.testing.assert_array_equal(netpbm.read_image(mine), png.read_image(theirs))
+
+
 def test_with_the_lasers_together_a_frame_is_lit_by_all_three_and_its_truth_holds_each(
     short_session, tmp_path
 ):

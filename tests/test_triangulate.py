@@ -8,12 +8,14 @@ import pytest
 from stripescan.calibration.planes import Plane
 from stripescan.calibration.rig_calibration import load_rig_calibration
 from stripescan.cli import main
+from stripescan.drivers.session import SessionReader
 from stripescan.simulator.truth_files import match_to_truth, read_true_stripes, read_true_voxels
 from stripescan.triangulation.geometry import mm_per_px
 from stripescan.triangulation.ply import read_ply_fields
 from stripescan.triangulation.voxels import compare_voxels
 from stripescan.workflows.session_triangulation import triangulate_session
 from tests.conftest import SESSIONS
+from tests.helpers.rewritten import rewrite_session
 
 FIG10 = SESSIONS / "fig10"
 
@@ -132,12 +134,18 @@ def test_voxel_bounds_come_from_the_data_or_the_configuration(short_session, tmp
     assert "fell outside the voxel bounds [5000.0, 5000.0, 5000.0]" in capsys.readouterr().out
 
 
+def test_a_session_storing_netpbm_triangulates_as_its_png_original(fig10, tmp_path):
+    netpbm = rewrite_session(SessionReader(FIG10), tmp_path / "netpbm", images="netpbm")
+    result = triangulate_session(netpbm)
+    assert result.frames == fig10.frames == 184 and not result.gaps
+    np.testing.assert_array_equal(result.points.points_mm, fig10.points.points_mm)
+    np.testing.assert_array_equal(result.grid.voxels().ijk, fig10.grid.voxels().ijk)
+
+
 def test_unreadable_frames_are_skipped_and_reported(fig10, tmp_path):
     """A corrupt laser image and a missing ambient image: the rest of the session is
     triangulated as before, and each skipped frame is reported with its file and why."""
     import shutil
-
-    from stripescan.drivers.session import SessionReader
 
     session = tmp_path / "fig10"
     shutil.copytree(FIG10, session)

@@ -64,7 +64,7 @@ def _lit(laser, ambient, region, line, x):
     return value
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def subtract_rows(
     laser: np.ndarray, ambient: np.ndarray | None, region: np.ndarray | None, noise_step: int
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -142,7 +142,7 @@ def upper_quartile(counts: np.ndarray) -> tuple[int, int, int]:
     return 256, 0, size
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def measure_lines(
     difference: np.ndarray,
     clip: np.ndarray,
@@ -234,7 +234,7 @@ def measure_lines(
     return middle, stripe_width, clipped, run_start, run_stop
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def fit_lines(
     difference: np.ndarray,
     clip: np.ndarray,
@@ -508,7 +508,7 @@ def _solve_symmetric(normal, right_side, size, lower, solution):
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def trace_segments(
     centre: np.ndarray,
     peak: np.ndarray,

@@ -19,8 +19,9 @@ from stripescan.utils.validation import FieldError, is_finite_real, is_int, is_p
 
 # A session is written as the oldest version that holds it: 2 adds colour images, 3 a
 # CLOCK_REALTIME stamp beside each frame's capture time (frames.csv's t_realtime_ns), 4 frames
-# taken with every laser on together (laser ALL_LASERS).
-FORMAT_VERSION = 4
+# taken with every laser on together (laser ALL_LASERS), 5 images stored as Netpbm.
+FORMAT_VERSION = 5
+NETPBM_FORMAT_VERSION = 5
 TOGETHER_FORMAT_VERSION = 4
 REALTIME_FORMAT_VERSION = 3
 COLOUR_FORMAT_VERSION = 2
@@ -124,9 +125,14 @@ class CameraSpec:
             )
 
     @property
+    def colour(self) -> bool:
+        """Whether its images on disk are colour (B, G, R)."""
+        return self.pixel_format in COLOUR_FORMATS
+
+    @property
     def shape(self) -> tuple[int, ...]:
         """The shape of its images on disk: (H, W), or (H, W, 3) for colour."""
-        if self.pixel_format in COLOUR_FORMATS:
+        if self.colour:
             return (self.height, self.width, 3)
         return (self.height, self.width)
 
@@ -175,11 +181,17 @@ def check_image(where: object, image: np.ndarray, spec: CameraSpec) -> None:
 
 
 def format_version_of(
-    cameras: Sequence[CameraSpec], *, realtime: bool = False, lasers_together: bool = False
+    cameras: Sequence[CameraSpec],
+    *,
+    realtime: bool = False,
+    lasers_together: bool = False,
+    images: str = "png",
 ) -> int:
     """The version a session of these cameras (with CLOCK_REALTIME stamps when ``realtime``,
-    with frames of all lasers on together when ``lasers_together``) is written as: the oldest
-    that holds it."""
+    with frames of all lasers on together when ``lasers_together``, its images stored as
+    ``images``) is written as: the oldest that holds it."""
+    if images != "png":
+        return NETPBM_FORMAT_VERSION
     if lasers_together:
         return TOGETHER_FORMAT_VERSION
     if realtime:

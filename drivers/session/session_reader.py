@@ -10,17 +10,21 @@ from __future__ import annotations
 import math
 import os
 import re
-from collections.abc import Iterator
+import threading
+from collections.abc import Iterable, Iterator, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path, PurePosixPath
 
 import cv2
 import numpy as np
 import yaml
 
+from stripescan.drivers.image_storage import IMAGE_FORMATS, image_description, is_image_file
 from stripescan.drivers.session.session_format import (
     CALIBRATION_DIR,
     FORMAT_VERSION,
     FRAMES_CSV,
+    NETPBM_FORMAT_VERSION,
     POSE_COLUMNS,
     SESSION_YAML,
     STATUSES,
@@ -72,6 +76,8 @@ class SessionReader:
         self.rig_name: str = self.info["rig"]["name"]
         self.cameras = _cameras(self.info, self.path / SESSION_YAML)
         self.lasers: tuple[int, ...] = tuple(self.info["lasers"])
+        #: How the images are stored: "png" or "netpbm" (session.yaml's images, from version 5).
+        self.images: str = self.info.get("images", "png")
         #: Where an imported session's frames came from (importer, from, lossy), or None.
         self.source: dict | None = self.info.get("source")
         #: How the session's clocks relate, as the recorder measured them, or None.
@@ -104,16 +110,47 @@ class SessionReader:
         if spec is None:
             raise format_error(path, "camera", f"one of {tuple(self._camera)}", repr(frame.camera))
         try:
-            data = path.read_bytes()
+            data = _read_into_buffer(path)
         except OSError as error:
-            raise format_error(path, "image", "a readable PNG file", error.strerror) from error
+            raise format_error(path, "image", "a readable image file", error.strerror) from error
+        expected = image_description(self.images, spec.colour)
+        if not is_image_file(data, self.images, spec.colour):
+            raise format_error(path, "image", expected, f"{len(data)} bytes that do not start so")
         image = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
         if image is None:
-            raise format_error(
-                path, "image", "a PNG file", f"{len(data)} bytes OpenCV cannot decode"
-            )
+            raise format_error(path, "image", expected, f"{len(data)} bytes OpenCV cannot decode")
         check_image(path, image, spec)
         return image
+
+    def read_ahead(
+        self, groups: Iterable[Sequence[FrameRecord]]
+    ) -> Iterator[dict[int, np.ndarray | SessionFormatError]]:
+        """Per group of frames (e.g. a sweep), each frame's image by seq, or the
+        SessionFormatError that refused it; the next group is read and decoded in a
+        background thread while the caller works on this one.
+
+        OpenCV decodes without the GIL, so on two cores decoding is hidden behind what the
+        caller computes; at most one group is held ahead.
+        """
+
+        def read(group: Sequence[FrameRecord]) -> dict[int, np.ndarray | SessionFormatError]:
+            images: dict[int, np.ndarray | SessionFormatError] = {}
+            for frame in group:
+                try:
+                    images[frame.seq] = self.read_image(frame)
+                except SessionFormatError as error:
+                    images[frame.seq] = error
+            return images
+
+        with ThreadPoolExecutor(1, thread_name_prefix="session-read-ahead") as pool:
+            ahead = None
+            for group in groups:
+                upcoming = pool.submit(read, group)
+                if ahead is not None:
+                    yield ahead.result()
+                ahead = upcoming
+            if ahead is not None:
+                yield ahead.result()
 
     def sweeps(self) -> dict[int, tuple[FrameRecord, ...]]:
         """The frames grouped by sweep, in sweep order; each group in seq (write) order."""
@@ -257,6 +294,24 @@ class SessionReader:
         ]
 
 
+_buffers = threading.local()
+
+
+def _read_into_buffer(path: Path) -> memoryview:
+    """The file's bytes, read into this thread's buffer and valid until its next call.
+
+    A new bytes object per 300 kB frame made glibc hand the heap's top back to the system and
+    fault it in again every frame: 0.5 ms of a 0.56 ms Netpbm frame's read and decode.
+    """
+    with open(path, "rb", buffering=0) as file:
+        size = os.fstat(file.fileno()).st_size
+        buffer = getattr(_buffers, "data", None)
+        if buffer is None or len(buffer) < size:
+            buffer = _buffers.data = bytearray(size)
+        read = file.readinto(buffer)
+    return memoryview(buffer)[:read]
+
+
 def _parse_row(line: bytes, columns: tuple[str, ...]) -> FrameRecord:
     """One frames.csv line (of these ``columns``) as a record; raise _Unparsable naming the
     first bad field. An empty t_realtime_ns is a frame without one (a playback of an older
@@ -312,6 +367,11 @@ def _load_info(path: Path) -> dict:
     _check_version(info, path)
     if "source" in info and (problem := source_problem(info["source"])) is not None:
         raise format_error(path, *problem)
+    if "images" in info and (
+        info["images"] not in IMAGE_FORMATS or info["format_version"] < NETPBM_FORMAT_VERSION
+    ):
+        expected = f"one of {IMAGE_FORMATS}, in a format {NETPBM_FORMAT_VERSION} session or later"
+        raise format_error(path, "images", expected, repr(info["images"]))
     if "clocks" in info and not isinstance(info["clocks"], dict):
         raise format_error(path, "clocks", "a mapping", repr(info["clocks"]))
     rig = info.get("rig")

@@ -4,13 +4,14 @@ A new session is built in a hidden staging folder beside its path and renamed in
 whole (``stripescan.utils.staged_folders``), so a kill while it is created leaves nothing a
 user must clear by hand.
 
-Crash-safety order per frame: the PNG goes to a hidden temporary name, is fsync'd and renamed to
-its final name, the folder is fsync'd (``stripescan.utils.atomic_files``), and only then is its
-frames.csv row appended, flushed and fsync'd. So every row names a whole image, even after a
-power cut. Measured on the development machine (ext4 on a virtual disk): the fsyncs add 0.7 ms
-per frame for a tiny image and 2 ms for a 640x480 one (0.2 ms of it the frames.csv row), against
-22 ms for the level-9 PNG encoding of that 640x480 frame, so they are kept per frame rather than
-deferred to close.
+Crash-safety order per frame: the image goes to a hidden temporary name, is fsync'd and renamed
+to its final name, the folder is fsync'd (``stripescan.utils.atomic_files``), and only then is
+its frames.csv row appended, flushed and fsync'd. So every row names a whole image, even after a
+power cut. Measured on the development machine (ext4 on a virtual disk, ``make bench``,
+``benchmarks/bench_frames_in.py``), a 640x480 frame costs 7.1 ms in all as PNG, 5.5 ms of it
+the encoding, and 1.2 ms as Netpbm, nearly all of it the fsyncs: 141 and 815 frames/s, 2.3 and
+13.6 times what two cameras at 30 frames/s need. The fsyncs are therefore kept per frame rather
+than deferred to close.
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ import cv2
 import numpy as np
 import yaml
 
+from stripescan.drivers.image_storage import IMAGE_FORMATS, image_suffix
 from stripescan.drivers.session.session_format import (
     CALIBRATION_DIR,
     FRAMES_CSV,
@@ -72,7 +74,9 @@ class SessionWriter:
     exception (KeyboardInterrupt too) closes the session as "aborted", leaving it normally as
     "complete". With ``realtime`` every frame may carry its CLOCK_REALTIME stamp (format 3);
     without, none does. With ``lasers_together`` frames may be taken with every laser on
-    together (laser -2, format 4, whose frames may carry the stamp too). Not thread-safe:
+    together (laser -2, format 4, whose frames may carry the stamp too). ``images`` is how the
+    images are stored: ``"png"``, or ``"netpbm"`` (PGM and PPM, format 5), five times the disk
+    and a twentieth of the time to read and decode (``drivers.image_storage``). Not thread-safe:
     write from one thread.
     """
 
@@ -89,8 +93,11 @@ class SessionWriter:
         calibration: Callable[[Path], object] | None = None,
         realtime: bool = False,
         lasers_together: bool = False,
+        images: str = "png",
     ) -> None:
         self.path = Path(path)
+        if images not in IMAGE_FORMATS:
+            raise ValueError(f"images must be one of {IMAGE_FORMATS}, not {images!r}")
         self._cameras = {camera.id: camera for camera in cameras}
         self._lasers = tuple(lasers)
         _check_setup(self.path, rig_name, cameras, self._lasers)
@@ -101,7 +108,7 @@ class SessionWriter:
             )
         self._info: dict = {
             "format_version": format_version_of(
-                cameras, realtime=realtime, lasers_together=lasers_together
+                cameras, realtime=realtime, lasers_together=lasers_together, images=images
             ),
             "rig": {"name": rig_name},
             "cameras": [_camera_entry(camera) for camera in cameras],
@@ -113,6 +120,8 @@ class SessionWriter:
             ),
             "created": datetime.datetime.now(datetime.UTC).isoformat(timespec="milliseconds"),
         }
+        if images != "png":  # PNG is what sessions before format 5 hold, unsaid
+            self._info["images"] = images
         if metadata is not None:
             self._info["metadata"] = dict(metadata)
         if source is not None:
@@ -128,6 +137,11 @@ class SessionWriter:
     def _version(self) -> int:
         """The session's format version, which says what its frames may hold."""
         return self._info["format_version"]
+
+    @property
+    def images(self) -> str:
+        """How the session stores its images: "png" or "netpbm"."""
+        return self._info.get("images", "png")
 
     @property
     def _realtime(self) -> bool:
@@ -243,7 +257,9 @@ class SessionWriter:
         if self._closed:
             raise ValueError(f"{self.path}: the session is closed; no more frames can be written")
         pose = tuple(pose)
-        file = f"{camera}/{self._seq:06d}.png"
+        spec = self._cameras.get(camera)  # an unknown camera is refused below, named as grey
+        suffix = image_suffix(self.images, spec is not None and spec.colour)
+        file = f"{camera}/{self._seq:06d}{suffix}"
         self._check_frame(
             image,
             file,
@@ -266,10 +282,11 @@ class SessionWriter:
             file=file,
             t_realtime_ns=None if t_realtime_ns is None else int(t_realtime_ns),
         )
-        ok, png = cv2.imencode(".png", np.ascontiguousarray(image), _PNG_PARAMS)
+        params = _PNG_PARAMS if suffix == ".png" else []
+        ok, encoded = cv2.imencode(suffix, np.ascontiguousarray(image), params)
         if not ok:
-            raise OSError(f"{self.path / file}: OpenCV could not encode the image as PNG")
-        write_bytes_atomic(self.path / file, png.tobytes())
+            raise OSError(f"{self.path / file}: OpenCV could not encode the image as {suffix}")
+        write_bytes_atomic(self.path / file, encoded.tobytes())
         # Should a signal land between the append and the count, close() finds the row.
         self._pending = record
         self._append_line(_csv_row(record, self._realtime))

@@ -7,6 +7,8 @@ import shutil
 import sys
 from pathlib import Path
 
+from stripescan.drivers.image_storage import IMAGE_FORMATS
+
 
 def add_parser(commands: argparse._SubParsersAction) -> None:
     parser = commands.add_parser(
@@ -31,6 +33,13 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
         help="sweep with every laser on at once (an ambient frame and one lit frame per camera "
         "and sweep) instead of one laser after another",
     )
+    parser.add_argument(
+        "--images",
+        choices=IMAGE_FORMATS,
+        default="png",
+        help="how the images are stored: png (small) or netpbm (PGM/PPM: five times the disk, "
+        "a twentieth of the time to read and decode; default: %(default)s)",
+    )
     parser.add_argument("--force", action="store_true", help="replace SESSION if it exists")
     parser.add_argument("--quiet", action="store_true", help="no progress on stderr")
     parser.set_defaults(run=run)
@@ -54,7 +63,12 @@ def run(args: argparse.Namespace) -> int:
 
     progress = ProgressBar("sweeps", quiet=args.quiet)
     summary = simulate(
-        scene, args.out, seed=args.seed, progress=progress, together=args.lasers_together
+        scene,
+        args.out,
+        seed=args.seed,
+        progress=progress,
+        together=args.lasers_together,
+        images=args.images,
     )
     per_frame_ms = 1000 * summary.render_seconds / max(summary.frames, 1)
     print(

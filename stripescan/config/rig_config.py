@@ -18,6 +18,7 @@ Paths inside the file are relative to the file's folder. Layout (times in ms, ex
       port: /dev/ttyACM0            # a device path or a pyserial URL
       dialect: stripescan           # a board dialect: stripescan | horus
     sweep: {settle_ms: 30, interval_ms: 0, count: 20, mode: sequential}   # or mode: together
+    images: png                     # how sessions store their images: png | netpbm
     poses: {source: fixed, pose: {position_mm: [0, 0, 1000], rotation_deg: [180, 0, 0]}}
     robot:                          # optional: a robot that scan moves before every sweep
       backend: tcp                  # a robot backend: tcp (the JSON-lines protocol)
@@ -45,7 +46,9 @@ poses the ``robot`` reports). A robot's other keys are its backend's options (``
 ``clock_samples``); with a robot, the sweep count defaults to the path's length. A sweep's
 ``mode`` is ``sequential`` (an ambient frame, then one frame per laser: 1 + lasers frames per
 camera) or ``together`` (an ambient frame and one with every laser on: 2 frames per camera;
-the stripes are told apart in the triangulation).
+the stripes are told apart in the triangulation). ``images`` is how a session stores its
+images: ``png`` (the default: small, 5.5 ms to encode a 640x480 frame) or ``netpbm`` (PGM/PPM:
+five times the disk, under 0.1 ms each way).
 """
 
 from __future__ import annotations
@@ -61,6 +64,7 @@ from stripescan.drivers.boards.board_dialects import BOARD_DIALECTS
 from stripescan.drivers.boards.laser_board import LaserBoard
 from stripescan.drivers.cameras.camera import Camera
 from stripescan.drivers.cameras.camera_backends import CAMERA_BACKENDS
+from stripescan.drivers.image_storage import IMAGE_FORMATS
 from stripescan.drivers.pose_sources import FixedPose, FollowedPoseLog, Pose, PoseLog, PoseSource
 from stripescan.drivers.robots.pose_stream import PoseStream
 from stripescan.drivers.robots.robot import ROBOT_BACKENDS, Robot
@@ -88,6 +92,7 @@ _TOP_KEYS = (
     "cameras",
     "board",
     "sweep",
+    "images",
     "poses",
     "robot",
 )
@@ -211,6 +216,7 @@ class RigConfig:
     sweeps: int | None
     robot: RobotConfig | None = None
     together: bool = False  # the sweep's mode: every laser on at once
+    images: str = "png"  # how sessions store their images (one of IMAGE_FORMATS)
 
 
 def load_rig_config(path: str | Path) -> RigConfig:
@@ -266,6 +272,7 @@ def load_rig_config(path: str | Path) -> RigConfig:
         sweeps=count,
         robot=robot,
         together=sweep.choice("mode", SWEEP_MODES, default="sequential") == "together",
+        images=top.choice("images", IMAGE_FORMATS, default="png"),
     )
 
 

@@ -58,8 +58,10 @@ def simulate(
     seed: int | None = None,
     progress: Callable[[int, int], None] | None = None,
     together: bool = False,
+    images: str = "png",
 ) -> SimulationSummary:
-    """Render every sweep of the scene's path into a new session folder ``out``.
+    """Render every sweep of the scene's path into a new session folder ``out``, its images
+    stored as ``images`` ("png" or "netpbm").
 
     A sweep is one flange pose: an ambient frame with all lasers off, then one frame per laser
     or, ``together``, one frame with every laser on (laser -2), each grabbed by both cameras.
@@ -88,6 +90,7 @@ def simulate(
         metadata=metadata,
         calibration=rig_calibration_writer(rig.calibration(imaging.laser_intensity())),
         lasers_together=together,
+        images=images,
     ) as writer:
         for sweep, T_world_flange in enumerate(poses):
             position, quaternion = matrix_to_pose(T_world_flange)

@@ -276,6 +276,9 @@ def _resumable(config: RigConfig, out: Path) -> dict[str, int]:
             "one laser per frame, as the rig's sweep mode (sequential) records",
             f"{ALL_LASERS}, a session recorded with the lasers together",
         )
+    if session.images != config.images:
+        expected = f"{config.images!r}, as the rig file stores images"
+        raise format_error(where, "images", expected, repr(session.images))
     counts = dict.fromkeys((c.id for c in session.cameras), 0)
     for frame in session.frames:
         counts[frame.camera] += 1
@@ -303,6 +306,7 @@ def _new_session(config: RigConfig, out: Path, specs: list[CameraSpec]) -> Sessi
         out,
         realtime=True,
         lasers_together=config.together,
+        images=config.images,
         rig_name=config.name,
         cameras=specs,
         lasers=config.lasers,

@@ -181,9 +181,12 @@ def triangulate_session(
             raise ValueError(f"{reader.path}: the session has no sweeps {missing}")
         chosen = {sweep: group for sweep, group in chosen.items() if sweep in wanted}
     frames = 0
-    for done, frames_of_sweep in enumerate(chosen.values(), start=1):
+    images_of_sweeps = reader.read_ahead(chosen.values())
+    for done, (frames_of_sweep, images) in enumerate(
+        zip(chosen.values(), images_of_sweeps, strict=True), start=1
+    ):
         parts, clipped_lines = _sweep_points(
-            reader, stripes, frames_of_sweep, settings, counts, gaps
+            reader, stripes, frames_of_sweep, images, settings, counts, gaps
         )
         clipped += clipped_lines
         frames += len(frames_of_sweep)
@@ -243,16 +246,17 @@ def _sweep_points(
     reader: SessionReader,
     stripes: RigStripes,
     frames: tuple[FrameRecord, ...],
+    images: dict[int, np.ndarray | SessionFormatError],
     settings: TriangulationSettings,
     counts: _Counts,
     gaps: list[FrameGap],
 ) -> tuple[list[StripePoints], int]:
-    """The world points of one sweep, cross-checked between cameras laser by laser, and how
-    many of its lines were measured from a clipped core; frames that cannot be used are added
-    to ``gaps``. A frame with every laser on has its lines told apart first
-    (``triangulation.lasers_together``)."""
-    # Each camera's ambient frame serves all of its laser frames: decode it once.
-    ambient = {f.camera: _read_image(reader, f, gaps) for f in frames if f.laser == AMBIENT_LASER}
+    """The world points of one sweep, from its frames' ``images`` by seq (or the error that
+    refused one), cross-checked between cameras laser by laser, and how many of its lines were
+    measured from a clipped core; frames that cannot be used are added to ``gaps``. A frame
+    with every laser on has its lines told apart first (``triangulation.lasers_together``)."""
+    # Each camera's ambient frame serves all of its laser frames.
+    ambient = {f.camera: _image(f, images, gaps) for f in frames if f.laser == AMBIENT_LASER}
     rig = stripes.rig
     clipped = 0
     planes = {plane.id: plane for plane in rig.lasers}
@@ -266,7 +270,7 @@ def _sweep_points(
             reason = f"the ambient frame of sweep {frame.sweep} ({frame.camera}) is unreadable"
             gaps.append(FrameGap(frame.seq, frame.file, reason))
             continue
-        image = _read_image(reader, frame, gaps)
+        image = _image(frame, images, gaps)
         if image is None:
             continue
         background = ambient.get(frame.camera)
@@ -354,15 +358,17 @@ def _entry(
     return entry, int(np.count_nonzero(stripe.clipped & stripe.valid))
 
 
-def _read_image(
-    reader: SessionReader, frame: FrameRecord, gaps: list[FrameGap]
+def _image(
+    frame: FrameRecord,
+    images: dict[int, np.ndarray | SessionFormatError],
+    gaps: list[FrameGap],
 ) -> np.ndarray | None:
-    """The frame's image, or None with the frame added to ``gaps`` when it cannot be read."""
-    try:
-        return reader.read_image(frame)
-    except SessionFormatError as error:
-        gaps.append(FrameGap(frame.seq, frame.file, str(error)))
+    """The frame's image, or None with the frame added to ``gaps`` when it could not be read."""
+    image = images[frame.seq]
+    if isinstance(image, SessionFormatError):
+        gaps.append(FrameGap(frame.seq, frame.file, str(image)))
         return None
+    return image
 
 
 def triangulation_problems(
