@@ -182,20 +182,31 @@ def test_a_worker_killed_mid_batch_is_survived(sessions, serial, client, tmp_pat
     client.wait_for_workers(2, timeout=60)  # the nanny starts the killed worker again
 
 
-def _ready() -> tuple[bool, int, bool]:
-    """On a worker: the replay's modules imported, OpenCV's threads, Dask's profiler on."""
+def _ready() -> tuple[bool, int, bool, tuple[int, ...]]:
+    """On a worker: the replay's modules imported, OpenCV's threads, Dask's profiler on, the
+    cores it may run on."""
     import cv2
     import dask
 
     enabled = dask.config.get("distributed.worker.profile.enabled")
-    return "stripescan.workflows.replay" in sys.modules, cv2.getNumThreads(), enabled
+    cores = tuple(sorted(os.sched_getaffinity(0)))
+    return "stripescan.workflows.replay" in sys.modules, cv2.getNumThreads(), enabled, cores
 
 
 def test_every_worker_is_made_ready_to_replay_as_it_joins(client):
     """The warm-up runs on each worker as it joins, the one the nanny started again after
-    the kill above too; the profiler that would sample every task is off."""
+    the kill above too; the profiler that would sample every task is off; each worker keeps
+    to a core of its own."""
     client.wait_for_workers(2, timeout=60)
-    assert set(client.run(_ready).values()) == {(True, 1, False)}
+    ready = client.run(_ready)
+    assert {state[:3] for state in ready.values()} == {(True, 1, False)}
+    # The cores of the worker's event loop and of the thread its tasks run in.
+    tasks = {w: client.submit(_ready, workers=[w], pure=False).result()[3] for w in ready}
+    cores = [state[3] for state in ready.values()]
+    mine = sorted(os.sched_getaffinity(0))
+    assert all(len(core) == 1 and core[0] in mine for core in cores), cores
+    assert len(set(cores)) == min(2, len(mine)), cores
+    assert tasks == {w: state[3] for w, state in ready.items()}
 
 
 def test_the_local_cluster_listens_on_loopback_only(client):

@@ -141,6 +141,7 @@ def cluster_client(scheduler: str | None = None, workers: int | None = None) -> 
             Client(cluster) as client,
         ):
             _register_warm_up(client)
+            _register_one_core_each(client)
             yield client
     finally:
         _stop_resource_tracker()
@@ -181,6 +182,32 @@ def _register_warm_up(client: Client) -> None:
             warm_up()
 
     client.register_plugin(WarmUp())
+
+
+def _register_one_core_each(client: Client) -> None:
+    """Keep each worker of a local cluster on a core of its own, the ``name``-th of this
+    process's cores (a Dask worker plugin, so a worker the nanny starts again keeps its
+    core). Left to move, the workers of four 3-sweep replays on two cores took 0.47-0.52 s a
+    session side by side; kept apart, 0.45 s, against 0.43 s for one alone."""
+    from distributed import WorkerPlugin
+
+    if not (hasattr(os, "sched_setaffinity") and os.path.isdir("/proc/self/task")):
+        return
+    cores = sorted(os.sched_getaffinity(0))
+
+    class OneCoreEach(WorkerPlugin):
+        name = "stripescan-one-core-each"
+
+        def setup(self, worker: object) -> None:
+            index = getattr(worker, "name", None)
+            if not isinstance(index, int):
+                return
+            # Every thread of the process (Linux keeps affinity per thread): the event
+            # loop's, and the task thread's if it has started.
+            for thread in os.listdir("/proc/self/task"):
+                os.sched_setaffinity(int(thread), {cores[index % len(cores)]})
+
+    client.register_plugin(OneCoreEach())
 
 
 def _stop_resource_tracker() -> None:
