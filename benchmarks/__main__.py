@@ -31,6 +31,7 @@ MODULES = (
     "benchmarks.bench_model",
     "benchmarks.bench_sensitivity",
     "benchmarks.bench_replay",
+    "benchmarks.bench_scale",
     "benchmarks.bench_batch",
 )
 
@@ -89,6 +90,10 @@ SUMMARY = (
     ("  output files (s)", "replay_fig10_output"),
     ("  pictures, beyond those drawn beside the computing (s)", "replay_fig10_pictures"),
     ("replay peak memory (MiB)", "replay_fig10_peak_memory"),
+    ("4 x 4 x 2 m cell, obstacle voxels", "scale_cell_obstacle_voxels"),
+    ("  replay at 5,000, 10,000 and 20,000 nodes (s)", "scale_cell_replay_total"),
+    ("  peak memory (MiB)", "scale_cell_replay_peak_memory"),
+    ("  model cost ~ nodes^k, k", "scale_model_exponent_in_nodes"),
 )
 
 
