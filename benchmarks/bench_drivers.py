@@ -19,9 +19,10 @@ from benchmarks.figures import Figure
 from stripescan.config.rig_config import load_rig_config
 from stripescan.drivers.boards.board_dialects import BOARD_DIALECTS
 from stripescan.drivers.emulator.board_emulator import BoardEmulator
-from stripescan.drivers.session import SessionReader, SessionWriter
+from stripescan.drivers.session import SessionReader
 from stripescan.workflows.scanning import scan
 from tests.conftest import ROOT
+from tests.helpers.rewritten import rewrite_session
 
 FIXTURE = ROOT / "fixtures" / "sessions" / "fig10"
 RIG = ROOT / "fixtures" / "rigs" / "fig10-playback.yaml"
@@ -41,22 +42,9 @@ def _round_trip_ms(dialect: str) -> float:
 
 
 def _writer_only_ms(out: Path) -> float:
-    source = SessionReader(FIXTURE)
     started = time.perf_counter()
-    with SessionWriter(
-        out, rig_name=source.rig_name, cameras=source.cameras, lasers=source.lasers
-    ) as writer:
-        for frame in source.frames:
-            writer.write_frame(
-                source.read_image(frame),
-                sweep=frame.sweep,
-                camera=frame.camera,
-                laser=frame.laser,
-                t_ns=frame.t_ns,
-                exposure_us=frame.exposure_us,
-                pose=frame.pose,
-            )
-    return 1000 * (time.perf_counter() - started) / len(source.frames)
+    frames = len(rewrite_session(SessionReader(FIXTURE), out, images="png").frames)
+    return 1000 * (time.perf_counter() - started) / frames
 
 
 def _laser_on_ms(emulator: BoardEmulator) -> float:

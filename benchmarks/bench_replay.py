@@ -27,10 +27,14 @@ from tests.conftest import ROOT, SESSIONS
 
 RUNS = 5
 COMPUTING = ("triangulation", "cad", "density", "gng", "free_space", "output")
+FIG10 = SESSIONS / "fig10"
 
 
-def _replay(out: Path, env: dict[str, str]) -> tuple[float, dict]:
-    """The wall time (s) of one ``stripescan replay`` process into ``out`` and its report."""
+def replay_process(
+    session: Path, out: Path, *options: str, env: dict[str, str] | None = None
+) -> tuple[float, dict]:
+    """The wall time (s) of one ``stripescan replay`` process of ``session`` into ``out``,
+    with the command's ``options``, and its report."""
     started = time.perf_counter()
     subprocess.run(
         [
@@ -38,13 +42,14 @@ def _replay(out: Path, env: dict[str, str]) -> tuple[float, dict]:
             "-m",
             "stripescan",
             "replay",
-            str(SESSIONS / "fig10"),
+            str(session),
             "--out",
             str(out),
             "--quiet",
+            *options,
         ],  # fmt: skip
         cwd=ROOT,
-        env=env,
+        env=dict(os.environ) if env is None else env,
         check=True,
         capture_output=True,
     )
@@ -56,10 +61,11 @@ def run() -> list[Figure]:
     env = dict(os.environ)
     with tempfile.TemporaryDirectory() as folder:
         before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-        runs = [_replay(Path(folder) / f"warm-{k}", env) for k in range(RUNS)]
+        runs = [replay_process(FIG10, Path(folder) / f"warm-{k}", env=env) for k in range(RUNS)]
         peak_kib = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
         cache = Path(folder) / "numba-cache"
-        cold, _ = _replay(Path(folder) / "cold", {**env, "NUMBA_CACHE_DIR": str(cache)})
+        cold_env = {**env, "NUMBA_CACHE_DIR": str(cache)}
+        cold, _ = replay_process(FIG10, Path(folder) / "cold", env=cold_env)
     stages = [
         {name: stage["seconds"] for name, stage in report["stages"].items() if "seconds" in stage}
         for _, report in runs

@@ -4,28 +4,28 @@ modelled with 5,000 to 20,000 nodes.
 The cell is a floor (the CAD) with sixteen boxes and cylinders, 0.4-0.7 m across and
 0.6-1.2 m tall, on a 1 m grid; the sensor rasters it at 2 m in two rows of 20 mm steps, one
 laser after another, its images stored as Netpbm. ``stripescan replay`` runs on it as a whole
-process without pictures: its wall time, peak memory (resident set) and each stage's time.
+process without pictures, once (it takes over a minute): its wall time, peak memory (resident
+set) and each stage's time.
 
 How each stage's cost grows, as the exponent k of cost ~ size^k between two sizes (1 is
 linear): the triangulation in frames (the first half of the sweeps against all of them),
 the density in obstacle voxels (those with x below the median against all) and the model
 in nodes (the GNG, its clusters, patches and errors at 5,000, 10,000 and 20,000 nodes, a
-least-squares line through the logs).
+least-squares line through the logs); the in-process timings are medians of 3 runs.
 """
 
 from __future__ import annotations
 
-import os
 import resource
-import subprocess
-import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 import yaml
 
+from benchmarks.bench_replay import replay_process
 from benchmarks.figures import Figure
 from stripescan.config.scene import load_scene
 from stripescan.drivers.session import SessionReader
@@ -33,9 +33,9 @@ from stripescan.modeling.density import plane_fit_density
 from stripescan.simulator.record import simulate
 from stripescan.triangulation.ply import read_ply_fields
 from stripescan.workflows.session_triangulation import triangulate_session
-from tests.conftest import ROOT
 
 NODES = (5000, 10000, 20000)
+RUNS = 3  # of each in-process timing; the whole replay, 80 s, runs once
 STEP_MM = 20.0
 GRID_MM = (500.0, 1500.0, 2500.0, 3500.0)
 FLOOR_MM = 15.0
@@ -77,43 +77,19 @@ def cell_scene(path: Path) -> Path:
     return path
 
 
-def _replay(session: Path, out: Path) -> tuple[float, float, dict]:
-    """Wall time (s) and peak memory (MiB) of one ``stripescan replay`` process, its report."""
-    started = time.perf_counter()
-    subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "stripescan",
-            "replay",
-            str(session),
-            "--out",
-            str(out),
-            "--no-pictures",
-            "--nodes",
-            ",".join(map(str, NODES)),
-            "--quiet",
-        ],  # fmt: skip
-        cwd=ROOT,
-        env=dict(os.environ),
-        check=True,
-        capture_output=True,
-    )
-    seconds = time.perf_counter() - started
-    # ru_maxrss of children is the largest of any so far: this one, the biggest we start.
-    peak_mib = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
-    return seconds, peak_mib, yaml.safe_load((out / "report.yaml").read_text())
-
-
 def _exponent(sizes: list[float], seconds: list[float]) -> float:
     """k of seconds ~ size^k: the slope of the least-squares line through the logs."""
     return float(np.polyfit(np.log(sizes), np.log(seconds), 1)[0])
 
 
-def _timed(work) -> float:
-    started = time.perf_counter()
-    work()
-    return time.perf_counter() - started
+def _timed(work: Callable[[], object]) -> float:
+    """The median wall time (s) of RUNS runs of ``work``."""
+    seconds = []
+    for _ in range(RUNS):
+        started = time.perf_counter()
+        work()
+        seconds.append(time.perf_counter() - started)
+    return float(np.median(seconds))
 
 
 def run() -> list[Figure]:
@@ -121,7 +97,12 @@ def run() -> list[Figure]:
         session = Path(folder) / "cell"
         scene = load_scene(cell_scene(Path(folder) / "cell.yaml"))
         simulated = simulate(scene, session, images="netpbm")
-        seconds, peak_mib, report = _replay(session, Path(folder) / "replay")
+        before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+        seconds, report = replay_process(
+            session, Path(folder) / "replay", "--no-pictures", "--nodes", ",".join(map(str, NODES))
+        )
+        # ru_maxrss of children is the largest of any so far: this replay's, when above before.
+        peak_kib = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
         reader = SessionReader(session)
         sweeps = sorted(reader.sweeps())
         half = sweeps[: len(sweeps) // 2]
@@ -145,8 +126,9 @@ def run() -> list[Figure]:
         Figure("scale_cell_voxels", float(stages["voxels"]["occupied"]), "voxels"),
         Figure("scale_cell_obstacle_voxels", float(stages["cad"]["kept"]), "voxels"),
         Figure("scale_cell_replay_total", seconds, "s"),
-        Figure("scale_cell_replay_peak_memory", peak_mib, "MiB"),
     ]
+    if peak_kib > before:
+        figures.append(Figure("scale_cell_replay_peak_memory", peak_kib / 1024, "MiB"))
     for stage in ("triangulation", "cad", "density", "gng", "free_space", "output"):
         figures.append(Figure(f"scale_cell_{stage}", float(stages[stage]["seconds"]), "s"))
     for nodes in NODES:
