@@ -1,7 +1,9 @@
 """Batch replay on Dask distributed: the same sessions replayed one after another in this
 process and on a LocalCluster of this machine's cores, side by side (the ratio is the
 speed-up); the cost of the cluster itself — its start-up, and the time a trivial task takes
-through it; and the Fig. 10 session's triangulation serial and in chunks.
+through it; and the Fig. 10 session's triangulation serial and in chunks. The batch runs on
+small simulated sessions of 3 sweeps and on four copies of the bundled 23-sweep session,
+whose serial replays each decode their PNGs on the idle core (``SessionReader.read_ahead``).
 
 Each side runs the batch once and then three times more, and the median of those three is
 compared. The first batch on new workers is a figure of its own, as every `stripescan replay`
@@ -12,6 +14,7 @@ cluster's start-up. Without the cluster extra there is nothing to measure.
 from __future__ import annotations
 
 import os
+import shutil
 import statistics
 import sys
 import tempfile
@@ -49,11 +52,16 @@ def run() -> list[Figure]:
     workers = os.cpu_count() or 1
     with tempfile.TemporaryDirectory() as folder:
         sessions = _sessions(Path(folder))
+        copies = _fig10_copies(Path(folder))
         _, serial = _batch_seconds(sessions, Path(folder) / "serial", client=None)
+        _, copies_serial = _batch_seconds(copies, Path(folder) / "copies-serial", client=None)
         started = time.perf_counter()
         with batch.cluster_client(workers=workers) as client:
             startup = time.perf_counter() - started
             cold, spread = _batch_seconds(sessions, Path(folder) / "cluster", client=client)
+            _, copies_spread = _batch_seconds(
+                copies, Path(folder) / "copies-cluster", client=client
+            )
             overhead, round_trip = _task_overhead(client)
             started = time.perf_counter()
             triangulate_session(SESSIONS / "fig10")
@@ -67,6 +75,13 @@ def run() -> list[Figure]:
         Figure(f"{name}_on_{workers}_workers", spread, "s", baseline=serial),
         Figure(f"batch_local_cluster_startup_{workers}_workers", startup, "s"),
         Figure(f"{name}_on_{workers}_new_workers", cold, "s", baseline=serial),
+        Figure(f"batch_{N_SESSIONS}_fig10_copies_serial", copies_serial, "s"),
+        Figure(
+            f"batch_{N_SESSIONS}_fig10_copies_on_{workers}_workers",
+            copies_spread,
+            "s",
+            baseline=copies_serial,
+        ),
         Figure("batch_task_overhead", 1000 * overhead, "ms/task"),
         Figure("batch_task_round_trip", 1000 * round_trip, "ms"),
         Figure(
@@ -86,6 +101,14 @@ def _sessions(folder: Path) -> list[Path]:
         )
         sessions.append(folder / f"s{seed}")
     return sessions
+
+
+def _fig10_copies(folder: Path) -> list[Path]:
+    """N_SESSIONS copies of the bundled Fig. 10 session (23 sweeps, PNG), each its own folder."""
+    copies = []
+    for k in range(N_SESSIONS):
+        copies.append(Path(shutil.copytree(SESSIONS / "fig10", folder / f"fig10-{k}")))
+    return copies
 
 
 def _batch_seconds(

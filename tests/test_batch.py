@@ -109,6 +109,22 @@ def test_a_chunked_session_gives_the_serial_grid_and_points(client, tmp_path):
     assert stages["triangulation"]["points"] == len(alone.points)
 
 
+def test_a_session_is_chunked_only_while_workers_would_wait(sessions, client, tmp_path):
+    """Two sessions of 2 and 3 sweeps with chunks of 1 sweep on 2 workers: a session per
+    worker, so each is triangulated whole in its replay; alone, a session is chunked."""
+    from distributed import get_task_stream
+
+    def triangulations(jobs: list) -> int:
+        with get_task_stream(client) as stream:
+            outcomes = batch.replay_batch(jobs, CONFIG, client=client, chunk_sweeps=1)
+        assert [outcome.status for outcome in outcomes] == ["ok"] * len(jobs)
+        return sum(task["key"].startswith("triangulate_session") for task in stream.data)
+
+    pair = [(sessions[name], tmp_path / "pair" / name) for name in ("north", "south")]
+    assert triangulations(pair) == 0
+    assert triangulations([(sessions["north"], tmp_path / "alone")]) == SMALL["north"][0]
+
+
 def test_sweeps_outside_the_session_are_refused():
     with pytest.raises(ValueError, match=r"no sweeps \[99\]"):
         triangulate_session(FIG10, sweeps=[0, 99])
@@ -183,20 +199,22 @@ def test_a_worker_killed_mid_batch_is_survived(sessions, serial, client, tmp_pat
 
 
 def _ready() -> tuple[bool, int, bool, tuple[int, ...]]:
-    """On a worker: the replay's modules imported, OpenCV's threads, Dask's profiler on, the
-    cores it may run on."""
+    """On a worker: the replay's modules imported, OpenCV's threads, Dask's profiler on or
+    glibc told to trim freed memory at once, the cores it may run on."""
     import cv2
     import dask
 
-    enabled = dask.config.get("distributed.worker.profile.enabled")
+    enabled = dask.config.get("distributed.worker.profile.enabled") or (
+        "MALLOC_TRIM_THRESHOLD_" in os.environ
+    )
     cores = tuple(sorted(os.sched_getaffinity(0)))
     return "stripescan.workflows.replay" in sys.modules, cv2.getNumThreads(), enabled, cores
 
 
 def test_every_worker_is_made_ready_to_replay_as_it_joins(client):
     """The warm-up runs on each worker as it joins, the one the nanny started again after
-    the kill above too; the profiler that would sample every task is off; each worker keeps
-    to a core of its own."""
+    the kill above too; the profiler that would sample every task is off and glibc keeps its
+    default trimming; each worker keeps to a core of its own."""
     client.wait_for_workers(2, timeout=60)
     ready = client.run(_ready)
     assert {state[:3] for state in ready.values()} == {(True, 1, False)}

@@ -51,8 +51,9 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
     )
     cluster = parser.add_argument_group(
         "batch replay on Dask distributed (several sessions, or --scheduler)",
-        "Each session is a task, a session of more sweeps than --chunk-sweeps is triangulated "
-        "in chunks on several workers first; a table of the sessions is printed and the exit "
+        "Each session is a task; when there are fewer sessions than worker threads, a session "
+        "of more sweeps than --chunk-sweeps is triangulated in chunks on several workers "
+        "first; a table of the sessions is printed and the exit "
         "status is 1 when any failed, 3 when any finished with problems. Needs Dask (pip "
         "install 'stripescan[cluster]'); without it several sessions are replayed one after "
         "another.",

@@ -127,9 +127,19 @@ def cluster_client(scheduler: str | None = None, workers: int | None = None) -> 
     # loopback interface only.
     # Dask's profiler samples each running task's stack every 10 ms, which a replay, all CPU
     # and most of it Python, pays for (about 8 % of its time); no one reads that profile.
+    # Dask's nanny sets MALLOC_TRIM_THRESHOLD_=65536 for its workers, so that glibc hands
+    # freed memory back at once: a worker holding data for days wants that, but a replay frees
+    # and takes again a frame's arrays hundreds of times, and each time faulted its pages in
+    # anew (the stripe pass took 10 times as long, and a Netpbm copy of the Fig. 10 session
+    # 0.99 s to replay against 0.80 s without it).
+    # The workers of a batch hold nothing between tasks.
+    settings = {
+        "distributed.worker.profile.enabled": False,
+        "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
+    }
     try:
         with (
-            dask.config.set({"distributed.worker.profile.enabled": False}),
+            dask.config.set(settings),
             LocalCluster(
                 n_workers=(os.cpu_count() or 1) if workers is None else workers,
                 threads_per_worker=1,
@@ -297,9 +307,10 @@ def replay_batch(
     progress: Callable[[int, int], None] | None = None,
 ) -> list[SessionOutcome]:
     """Replay each (session, output folder) of ``jobs`` and return their outcomes in that
-    order. With ``client``, every session is a task on its cluster, and a session of more
-    than ``chunk_sweeps`` sweeps (0: none) is triangulated in chunks first; each task is
-    retried ``retries`` times when it raises. Without, the sessions are replayed one after
+    order. With ``client``, every session is a task on its cluster, and when the batch has
+    fewer sessions than the cluster has worker threads, a session of more than
+    ``chunk_sweeps`` sweeps (0: none) is triangulated in chunks first; each task is retried
+    ``retries`` times when it raises. Without, the sessions are replayed one after
     another here. ``progress`` is called with (done, total) sessions.
 
     Relative paths — sessions, output folders, ``cad_scene`` and the configuration's CAD
@@ -327,6 +338,12 @@ def replay_batch(
 
     from distributed import as_completed
 
+    # Chunks spread a session over workers that would otherwise wait. With a session for
+    # every worker thread none waits, and chunks only add the shipping of their points: four
+    # copies of the Fig. 10 session on two workers ran 1.29x serial in chunks of 16 sweeps,
+    # 1.48x whole.
+    if len(jobs) >= sum(client.nthreads().values()):
+        chunk_sweeps = 0
     pending: dict[Future, int] = {}
     for index, (session, out) in enumerate(jobs):
         chunks = _caught(session, out, partial(sweep_chunks, session, chunk_sweeps))
