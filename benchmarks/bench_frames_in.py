@@ -20,13 +20,13 @@ Every figure is the median of five runs, page cache warm (the files were just wr
 from __future__ import annotations
 
 import tempfile
-import time
-from collections.abc import Callable, Iterable, Iterator, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
 
 import numpy as np
 
 from benchmarks.figures import Figure
+from benchmarks.timing import median_seconds
 from stripescan.drivers.session import FrameRecord, SessionReader
 from stripescan.workflows.session_triangulation import triangulate_session
 from tests.conftest import SESSIONS
@@ -58,16 +58,6 @@ class _InMemory(SessionReader):
         return self._images[frame.seq]
 
 
-def _median_s(work: Callable[[], object]) -> float:
-    work()  # warm-up: compiled kernels, page cache
-    times = []
-    for _ in range(RUNS):
-        started = time.perf_counter()
-        work()
-        times.append(time.perf_counter() - started)
-    return float(np.median(times))
-
-
 def _recording_rate(
     source: SessionReader, images: list[np.ndarray], folder: Path, kind: str
 ) -> tuple[float, SessionReader]:
@@ -78,7 +68,7 @@ def _recording_rate(
         written.append(folder / f"{kind}-{len(written)}")
         rewrite_session(source, written[-1], images=kind, pixels=images)
 
-    seconds = _median_s(once)
+    seconds = median_seconds(once, RUNS)
     return len(images) / seconds, SessionReader(written[-1])
 
 
@@ -89,11 +79,11 @@ def _decode_ms(reader: SessionReader) -> float:
         for frame in reader.frames:
             reader.read_image(frame)
 
-    return 1000 * _median_s(decode_all) / len(reader)
+    return 1000 * median_seconds(decode_all, RUNS) / len(reader)
 
 
 def _voxels_per_s(reader: SessionReader) -> float:
-    return len(reader) / _median_s(lambda: triangulate_session(reader))
+    return len(reader) / median_seconds(lambda: triangulate_session(reader), RUNS)
 
 
 def run() -> list[Figure]:

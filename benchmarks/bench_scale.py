@@ -18,8 +18,6 @@ from __future__ import annotations
 
 import resource
 import tempfile
-import time
-from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -27,6 +25,7 @@ import yaml
 
 from benchmarks.bench_replay import replay_process
 from benchmarks.figures import Figure
+from benchmarks.timing import median_seconds
 from stripescan.config.scene import load_scene
 from stripescan.drivers.session import SessionReader
 from stripescan.modeling.density import plane_fit_density
@@ -82,16 +81,6 @@ def _exponent(sizes: list[float], seconds: list[float]) -> float:
     return float(np.polyfit(np.log(sizes), np.log(seconds), 1)[0])
 
 
-def _timed(work: Callable[[], object]) -> float:
-    """The median wall time (s) of RUNS runs of ``work``."""
-    seconds = []
-    for _ in range(RUNS):
-        started = time.perf_counter()
-        work()
-        seconds.append(time.perf_counter() - started)
-    return float(np.median(seconds))
-
-
 def run() -> list[Figure]:
     with tempfile.TemporaryDirectory() as folder:
         session = Path(folder) / "cell"
@@ -106,17 +95,16 @@ def run() -> list[Figure]:
         reader = SessionReader(session)
         sweeps = sorted(reader.sweeps())
         half = sweeps[: len(sweeps) // 2]
-        triangulate_session(reader, sweeps=half)  # warm: compiled kernels, page cache
         frames = [sum(len(reader.sweeps()[s]) for s in half), len(reader)]
         by_frames = [
-            _timed(lambda: triangulate_session(reader, sweeps=half)),
-            _timed(lambda: triangulate_session(reader)),
+            median_seconds(lambda: triangulate_session(reader, sweeps=half), RUNS),
+            median_seconds(lambda: triangulate_session(reader), RUNS),
         ]
         points, _ = read_ply_fields(Path(folder) / "replay" / "obstacles.ply")
         west = points[points[:, 0] < np.median(points[:, 0])]
         by_voxels = [
-            _timed(lambda: plane_fit_density(west)),
-            _timed(lambda: plane_fit_density(points)),
+            median_seconds(lambda: plane_fit_density(west), RUNS),
+            median_seconds(lambda: plane_fit_density(points), RUNS),
         ]
     stages = report["stages"]
     models = {model["requested_nodes"]: model for model in report["models"]}

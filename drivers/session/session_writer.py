@@ -8,10 +8,10 @@ Crash-safety order per frame: the image goes to a hidden temporary name, is fsyn
 to its final name, the folder is fsync'd (``stripescan.utils.atomic_files``), and only then is
 its frames.csv row appended, flushed and fsync'd. So every row names a whole image, even after a
 power cut. Measured on the development machine (ext4 on a virtual disk, ``make bench``,
-``benchmarks/bench_frames_in.py``), a 640x480 frame costs 7.1 ms in all as PNG, 5.5 ms of it
-the encoding, and 1.2 ms as Netpbm, nearly all of it the fsyncs: 141 and 815 frames/s, 2.3 and
-13.6 times what two cameras at 30 frames/s need. The fsyncs are therefore kept per frame rather
-than deferred to close.
+``benchmarks/bench_frames_in.py``), a 640x480 frame costs about 7 ms in all as PNG, 5.5 ms
+of it the encoding, and 1.2-1.4 ms as Netpbm, nearly all of it the fsyncs: about 140-150 and
+700-800 frames/s, 2.3-2.5 and 12-13.6 times what two cameras at 30 frames/s need. The fsyncs
+are therefore kept per frame rather than deferred to close.
 """
 
 from __future__ import annotations
