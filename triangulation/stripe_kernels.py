@@ -147,7 +147,7 @@ def measure_lines(
     difference: np.ndarray,
     clip: np.ndarray,
     column: np.ndarray,
-    inside: np.ndarray,
+    inside: np.ndarray | None,
     saturation_dn: int,
     smoothing: np.ndarray,
     max_width_px: float,
@@ -165,7 +165,7 @@ def measure_lines(
     ``clip`` (H×W uint8) is the raw frame the clipping is read in, at or above
     ``saturation_dn``. ``column`` (H,) is each line's brightest pixel in ``difference``.
     ``inside`` (H×W bool) is the laser's image region, outside which ``difference`` is zero,
-    or a (0, 0) array for the whole image.
+    or None for the whole image (as for :func:`subtract_rows`).
     """
     height, width = difference.shape
     half = (len(smoothing) - 1) // 2
@@ -217,7 +217,7 @@ def measure_lines(
         if left == 0 or right == width - 1:
             reason[line] = REJECT_BAD_FIT
             continue
-        if inside.size and not (inside[line, left - 1] and inside[line, right + 1]):
+        if inside is not None and not (inside[line, left - 1] and inside[line, right + 1]):
             reason[line] = REJECT_BAD_FIT
             continue
         inner = _profile(difference, weights, first, last, left)

@@ -275,7 +275,7 @@ def _scan_rows(
         difference,
         clip,
         column,
-        np.zeros((0, 0), np.bool_) if region is None else region,
+        region,
         settings.saturation_dn,
         smoothing,
         settings.max_width_px,
